@@ -1,0 +1,54 @@
+"""Exceptions raised by winchocp.
+
+Bad input raises a subclass of a built-in exception that names the offending argument, so
+that callers can catch ``ValueError`` without importing this module.  Numerical failures
+carry the partial result they produced.
+"""
+from __future__ import annotations
+
+from difflib import get_close_matches
+from typing import Any, Iterable
+
+
+class WinchError(Exception):
+    """Base class of every winchocp error."""
+
+
+class ParameterError(WinchError, ValueError):
+    """A parameter, option or argument is unknown or outside its allowed range.
+
+    ``name`` is the offending parameter and ``allowed`` says what would be accepted.
+    """
+
+    def __init__(self, name: str, message: str, allowed: str = ""):
+        self.name = name
+        self.allowed = allowed
+        text = f"{name}: {message}"
+        if allowed:
+            text += f" (allowed: {allowed})"
+        super().__init__(text)
+
+
+class InfeasibleError(WinchError, ValueError):
+    """The request is well formed but has no solution (e.g. a torque too small to hoist)."""
+
+    def __init__(self, name: str, message: str):
+        self.name = name
+        super().__init__(f"{name}: {message}")
+
+
+class IntegrationError(WinchError, RuntimeError):
+    """The integrator failed; ``t`` is where, ``result`` the partial result up to there."""
+
+    def __init__(self, message: str, t: float, result: Any = None):
+        self.t = t
+        self.result = result
+        super().__init__(message)
+
+
+def unknown_name(kind: str, name: str, known: Iterable[str]) -> ParameterError:
+    """Error for an unknown name, suggesting the closest known one."""
+    known = sorted(known)
+    close = get_close_matches(name, known, n=1, cutoff=0.5)
+    hint = f"; did you mean '{close[0]}'?" if close else ""
+    return ParameterError(name, f"unknown {kind}{hint}", ", ".join(known))

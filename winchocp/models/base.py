@@ -1,0 +1,370 @@
+"""The model contract: parameters, options, events and the symbolic DAE of one case.
+
+A case module subclasses :class:`Model`, declares its parameters, options and extra events,
+and implements :meth:`Model.physics`, which returns the drum equation of the case as a
+residual ``D(a, S) = 0`` together with the rope masses, radius and angular velocity.  From
+that single statement this module assembles the semi-explicit index-1 DAE (``physics.md``)
+
+    x' = v,   v' = a(x, v, S, t; p),   0 = S - ms (a + g + f)
+
+(``f`` is the momentum-flux force per unit hanging mass, nonzero only in case 2) and derives
+the ODE form with ``S`` eliminated.  Both are symbolic; nothing here calls a solver.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any, Callable, Mapping
+
+import casadi as ca
+
+from ..errors import ParameterError, unknown_name
+
+#: Names of the built-in outputs every model provides (see :class:`DAE.outputs`).
+STANDARD_OUTPUTS = ("omega", "r", "ms", "mb", "a", "S", "taut", "power")
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A named model parameter with unit, paper default and valid range.
+
+    ``role`` is ``"physical"`` for an entry of the DAE parameter vector (the torque ``M``
+    included) and ``"initial"`` for an initial state (``x0``, ``v0``).  The range is the
+    interval ``low .. high``, open at an end where ``*_open`` is true.
+    """
+
+    name: str
+    unit: str
+    default: float
+    description: str
+    low: float = -math.inf
+    high: float = math.inf
+    low_open: bool = True
+    high_open: bool = True
+    role: str = "physical"
+
+    @property
+    def allowed(self) -> str:
+        lo = "(" if self.low_open else "["
+        hi = ")" if self.high_open else "]"
+        return f"a finite number in {lo}{self.low:g}, {self.high:g}{hi} {self.unit}".rstrip()
+
+    def check(self, value: Any) -> float:
+        """Return ``value`` as a float, or raise :class:`ParameterError`."""
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                raise ParameterError(self.name, f"{value!r} is not a number", self.allowed) from None
+        value = float(value)
+        bad = not math.isfinite(value)
+        bad |= value < self.low or (self.low_open and value == self.low)
+        bad |= value > self.high or (self.high_open and value == self.high)
+        if bad:
+            raise ParameterError(self.name, f"{value!r} is out of range", self.allowed)
+        return value
+
+
+@dataclass(frozen=True)
+class Option:
+    """A discrete modelling choice (one of ``choices``) that changes the equations."""
+
+    name: str
+    choices: tuple
+    default: Any
+    description: str
+
+    @property
+    def allowed(self) -> str:
+        return " or ".join(_fmt_choice(c) for c in self.choices)
+
+    def check(self, value: Any) -> Any:
+        if isinstance(value, str) and all(isinstance(c, bool) for c in self.choices):
+            value = {"true": True, "false": False}.get(value.strip().lower(), value)
+        for choice in self.choices:
+            if value == choice and type(value) is type(choice):
+                return choice
+        raise ParameterError(self.name, f"{value!r} is not a valid choice", self.allowed)
+
+
+def _fmt_choice(c: Any) -> str:
+    return str(c).lower() if isinstance(c, bool) else str(c)
+
+
+@dataclass(frozen=True)
+class EventSpec:
+    """A zero crossing of ``guard`` watched during simulation.
+
+    ``direction``: -1 for a downward crossing, +1 upward.  ``action``: ``terminal`` ends the
+    run (its name becomes the status), ``continue`` is only recorded, ``switch`` changes
+    the model's mode to ``to_mode`` and goes on.
+    """
+
+    name: str
+    direction: int
+    action: str
+    description: str
+    guard: Callable[["Symbols", "Physics"], Any]
+    to_mode: int | None = None
+
+
+@dataclass(frozen=True)
+class Symbols:
+    """The CasADi symbols a model writes its physics with."""
+
+    t: Any
+    x: Any
+    v: Any
+    a: Any
+    S: Any
+    mode: Any
+    p: Mapping[str, Any]
+
+
+@dataclass(frozen=True)
+class Physics:
+    """What a case returns from :meth:`Model.physics` (all CasADi expressions).
+
+    ``drum`` is the drum equation as a residual linear in ``a`` and ``S``; ``f`` the rope
+    force per unit hanging mass beyond gravity and inertia (momentum flux, N/kg);
+    ``kinetic``/``potential`` the mechanical energy where the case conserves it.
+    """
+
+    ms: Any
+    mb: Any
+    r: Any
+    omega: Any
+    drum: Any
+    f: Any = 0.0
+    kinetic: Any = None
+    potential: Any = None
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+
+class Model:
+    """Base class of the four cases.  Subclasses set the class attributes and ``physics``."""
+
+    name: str = ""
+    aliases: tuple[str, ...] = ()
+    title: str = ""
+    equations: str = ""  #: the paper's equation numbers
+    parameters: tuple[Parameter, ...] = ()
+    options: tuple[Option, ...] = ()
+    modes: tuple[str, ...] = ("wound",)
+    extra_events: tuple[EventSpec, ...] = ()
+    t_end: float = 10.0  #: default simulated span, s
+
+    # -- declarations -------------------------------------------------------------------
+    def physics(self, s: Symbols, options: Mapping[str, Any]) -> Physics:  # pragma: no cover
+        raise NotImplementedError
+
+    def check_relations(self, values: Mapping[str, float]) -> None:
+        """Cross-parameter checks; the shared one is ``0 <= x0 <= l``."""
+        if not 0.0 <= values["x0"] <= values["l"]:
+            raise ParameterError("x0", f"{values['x0']!r} is outside the rope", f"0 <= x0 <= l = {values['l']:g} m")
+
+    def mode_guard(self, s: Symbols, ph: Physics) -> Any:
+        """For multi-mode models, a state function whose sign selects the mode (> 0: mode 1)."""
+        return None
+
+    @cached_property
+    def events(self) -> tuple[EventSpec, ...]:
+        common = (
+            EventSpec("fully_wound", +1, "terminal", "x reaches l: the whole rope is on the drum",
+                      lambda s, ph: s.x - s.p["l"]),
+            EventSpec("rope_unwound", -1, "terminal", "x reaches 0 while paying out",
+                      lambda s, ph: s.x),
+            EventSpec("stalled", -1, "continue", "v crosses 0 downward", lambda s, ph: s.v),
+            EventSpec("slack", -1, "terminal",
+                      "tension per hanging mass S/ms crosses 0 downward (rigid-rope model invalid)",
+                      lambda s, ph: s.a + s.p["g"] + ph.f),
+        )
+        return common + self.extra_events
+
+    # -- parameter handling ---------------------------------------------------------------
+    @cached_property
+    def parameter_map(self) -> dict[str, Parameter]:
+        return {p.name: p for p in self.parameters}
+
+    @cached_property
+    def option_map(self) -> dict[str, Option]:
+        return {o.name: o for o in self.options}
+
+    @cached_property
+    def physical(self) -> tuple[str, ...]:
+        """Names of the DAE parameter vector entries, in order (``mode`` follows them)."""
+        return tuple(p.name for p in self.parameters if p.role == "physical")
+
+    def defaults(self) -> dict[str, Any]:
+        out: dict[str, Any] = {p.name: p.default for p in self.parameters}
+        out.update({o.name: o.default for o in self.options})
+        return out
+
+    def resolve(self, params: Mapping[str, Any] | None = None,
+                extra: Mapping[str, Any] | None = None) -> tuple[dict[str, float], dict[str, Any]]:
+        """Check user values against the declarations; return ``(values, options)``.
+
+        ``extra`` maps further accepted names (e.g. an optimal-control bound) to checkers;
+        those values are returned in ``values`` too.  Unknown names raise with a suggestion.
+        """
+        values = {p.name: p.default for p in self.parameters}
+        options = {o.name: o.default for o in self.options}
+        extra = dict(extra or {})
+        for key, value in (params or {}).items():
+            if key in self.parameter_map:
+                values[key] = self.parameter_map[key].check(value)
+            elif key in self.option_map:
+                options[key] = self.option_map[key].check(value)
+            elif key in extra:
+                values[key] = extra[key](value)
+            else:
+                known = list(self.parameter_map) + list(self.option_map) + list(extra)
+                raise unknown_name(f"parameter or option of case {self.name}", key, known)
+        self.check_relations(values)
+        return values, options
+
+    def option_key(self, options: Mapping[str, Any] | None) -> tuple:
+        merged = {o.name: o.default for o in self.options}
+        for key, value in (options or {}).items():
+            if key not in self.option_map:
+                raise unknown_name(f"option of case {self.name}", key, self.option_map)
+            merged[key] = self.option_map[key].check(value)
+        return tuple(sorted(merged.items()))
+
+    def p_vector(self, values: Mapping[str, float], mode: int = 0) -> list[float]:
+        return [float(values[n]) for n in self.physical] + [float(mode)]
+
+    # -- the symbolic DAE --------------------------------------------------------------------
+    def dae(self, options: Mapping[str, Any] | None = None) -> "DAE":
+        """The DAE for an option set, built once and cached."""
+        key = self.option_key(options)
+        cache = self.__dict__.setdefault("_dae_cache", {})
+        if key not in cache:
+            cache[key] = DAE(self, dict(key))
+        return cache[key]
+
+    def __repr__(self) -> str:
+        return f"<winchocp model {self.name}: {self.title}>"
+
+
+class DAE:
+    """The symbolic DAE of a model for one option set (see the module docstring).
+
+    Attributes are CasADi SX: ``t``, ``x`` = [x, v], ``z`` = [S], ``p`` (physical
+    parameters then ``mode``), ``ode``, ``alg``; ``outputs`` maps output names to
+    expressions in (t, x, z, p); ``event_guards`` is the vector of event guard values.
+    """
+
+    def __init__(self, model: Model, options: dict[str, Any]):
+        self.model = model
+        self.options = options
+        sx = ca.SX.sym
+        p = {n: sx(n) for n in model.physical}
+        self.t, self.S, self.mode = sx("t"), sx("S"), sx("mode")
+        xs, vs, a = sx("x"), sx("v"), sx("a")
+        s = Symbols(self.t, xs, vs, a, self.S, self.mode, p)
+        ph = model.physics(s, options)
+        self.x = ca.vertcat(xs, vs)
+        self.z = self.S
+        self.p = ca.vertcat(*p.values(), self.mode)
+        self.p_names = model.physical + ("mode",)
+
+        # drum residual D(a, S) is linear in a: a = -D(0, S) / dD/da
+        d_a = ca.jacobian(ph.drum, a)
+        if ca.depends_on(d_a, a):
+            raise TypeError(f"{model.name}: drum equation must be linear in the acceleration a")
+        acc = ca.simplify(-ca.substitute(ph.drum, a, 0) / d_a)
+        self.alg = self.S - ph.ms * (acc + p["g"] + ph.f)
+        self.ode = ca.vertcat(vs, acc)
+
+        # S eliminated: alg is linear in S
+        d_s = ca.jacobian(self.alg, self.S)
+        s_explicit = -ca.substitute(self.alg, self.S, 0) / d_s
+        self.S_explicit = s_explicit
+        self.ode_explicit = ca.substitute(self.ode, self.S, s_explicit)
+
+        def sub_a(expr):
+            return ca.substitute(expr, a, acc)
+
+        outputs = {
+            "omega": sub_a(ph.omega), "r": sub_a(ph.r), "ms": sub_a(ph.ms), "mb": sub_a(ph.mb),
+            "a": acc, "S": self.S, "taut": sub_a(s.a + p["g"] + ph.f),
+            "power": sub_a(p["M"] * ph.omega),
+        }
+        self.has_energy = ph.kinetic is not None
+        if self.has_energy:
+            outputs["kinetic"] = sub_a(ph.kinetic)
+            outputs["potential"] = sub_a(ph.potential)
+        outputs.update({k: sub_a(v) for k, v in ph.extra.items()})
+        self.outputs = outputs
+        self.events = model.events
+        self.event_guards = ca.vertcat(*[sub_a(e.guard(s, ph)) for e in self.events])
+        guard = model.mode_guard(s, ph)
+        self.mode_guard = None if guard is None else sub_a(guard)
+
+    # -- numeric helpers (CasADi Functions, built once) -----------------------------------
+    def _fun(self, name: str, expr, explicit: bool = False) -> ca.Function:
+        """Function (t, x, z, p) -> expr; with ``explicit`` S is replaced by its elimination."""
+        if explicit:
+            expr = ca.substitute(expr, self.S, self.S_explicit)
+        return ca.Function(name, [self.t, self.x, self.z, self.p], [expr], ["t", "x", "z", "p"], [name])
+
+    @cached_property
+    def output_names(self) -> tuple[str, ...]:
+        return tuple(self.outputs)
+
+    @cached_property
+    def output_function(self) -> ca.Function:
+        """(t, x, z, p) -> column of all outputs, in ``output_names`` order."""
+        return self._fun("outputs", ca.vertcat(*self.outputs.values()))
+
+    @cached_property
+    def event_function(self) -> ca.Function:
+        return self._fun("events", self.event_guards)
+
+    @cached_property
+    def tension_function(self) -> ca.Function:
+        """(t, x, z, p) -> consistent S (z is ignored): the algebraic equation solved."""
+        return self._fun("S0", self.S_explicit)
+
+    @cached_property
+    def alg_function(self) -> ca.Function:
+        return self._fun("alg", self.alg)
+
+    @cached_property
+    def acceleration_function(self) -> ca.Function:
+        """(t, x, z, p) -> a with S eliminated."""
+        return self._fun("a0", self.ode_explicit[1])
+
+    @cached_property
+    def guard_function(self) -> ca.Function | None:
+        return None if self.mode_guard is None else self._fun("mode_guard", self.mode_guard, True)
+
+    def dict(self, explicit: bool = False) -> dict:
+        """The CasADi DAE dict; ``explicit`` gives the ODE form with S eliminated."""
+        if explicit:
+            return {"t": self.t, "x": self.x, "p": self.p, "ode": self.ode_explicit}
+        return {"t": self.t, "x": self.x, "z": self.z, "p": self.p, "ode": self.ode, "alg": self.alg}
+
+
+def common_parameters(**defaults: float) -> dict[str, Parameter]:
+    """The parameters shared by the cases, with case-specific paper defaults."""
+    pos = dict(low=0.0, low_open=True)
+    table = {
+        "M": Parameter("M", "N m", 0.0, "torque applied to the drum (control in an OCP)"),
+        "l": Parameter("l", "m", 20.0, "total rope length", **pos),
+        "m": Parameter("m", "kg", 20.0, "total rope mass (linear density m/l)", **pos),
+        "Mb": Parameter("Mb", "kg", 10.0, "drum mass", **pos),
+        "r": Parameter("r", "m", 0.25, "drum radius", **pos),
+        "r0": Parameter("r0", "m", 0.25, "drum core radius", **pos),
+        "g": Parameter("g", "m/s^2", 9.81, "gravitational acceleration", **pos),
+        "x0": Parameter("x0", "m", 0.0, "initial wound length (0 <= x0 <= l)", low=0.0,
+                        low_open=False, role="initial"),
+        "v0": Parameter("v0", "m/s", 0.0, "initial winding speed", role="initial"),
+    }
+    out = {}
+    for name, value in defaults.items():
+        base = table[name]
+        out[name] = Parameter(**{**base.__dict__, "default": float(value)})
+    return out
