@@ -1,0 +1,18 @@
+"""winchocp: dynamics and optimal control of a winch drum of time-varying mass.
+
+The four cases of the paper (``ex1`` .. ``ex4``) are CasADi DAEs with the rope tension S as
+algebraic variable (:mod:`winchocp.models`).  The same DAE is simulated with SUNDIALS
+(:func:`simulate`), transcribed for optimal control (:func:`optimize`) and analysed for the
+threshold torque (:func:`threshold`).  matplotlib and scipy are not imported here.
+"""
+from __future__ import annotations
+
+from .errors import InfeasibleError, IntegrationError, ParameterError
+from .models import MODELS, get_model
+from .results import EventRecord, Trajectory
+from .simulate import simulate, simulate_many
+
+__version__ = "0.1.0"
+
+__all__ = ["EventRecord", "InfeasibleError", "IntegrationError", "MODELS", "ParameterError",
+           "Trajectory", "get_model", "simulate", "simulate_many"]

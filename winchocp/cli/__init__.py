@@ -1,0 +1,107 @@
+"""The ``winchocp`` command line.
+
+Each sub-command lives in a module of this package exposing ``register(subparsers)``.  Bad
+input (a :class:`~winchocp.errors.ParameterError` or :class:`~winchocp.errors.InfeasibleError`,
+or an argparse error) prints one line on stderr and exits with code 2; a numerical failure
+prints where and why and exits with code 1.  No traceback reaches the user.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from importlib import import_module
+from typing import Any, Sequence
+
+from ..errors import IntegrationError, ParameterError, WinchError
+
+#: sub-command modules, in the order ``winchocp --help`` lists them
+COMMAND_MODULES = ("simulate_cmd", "threshold_cmd", "optimize_cmd", "reproduce_cmd")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit code 2)."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def parse_sets(items: Sequence[str] | None) -> dict[str, Any]:
+    """``["M=50", "bending=false", "inertia=annulus"]`` -> ``{"M": 50.0, ...}``.
+
+    Values are numbers, ``true``/``false``, or option names (left as strings).
+    """
+    out: dict[str, Any] = {}
+    for item in items or ():
+        name, sep, text = item.partition("=")
+        name, text = name.strip(), text.strip()
+        if not sep or not name or not text:
+            raise ParameterError("--set", f"{item!r} is not NAME=VALUE", "NAME=VALUE, e.g. --set M=50")
+        low = text.lower()
+        if low in ("true", "false"):
+            out[name] = low == "true"
+        else:
+            try:
+                out[name] = float(text)
+            except ValueError:
+                out[name] = text
+    return out
+
+
+def emit_json(obj: Any) -> None:
+    """Print one JSON object on stdout."""
+    from ..results.base import jsonable
+
+    sys.stdout.write(json.dumps(jsonable(obj), indent=2) + "\n")
+    sys.stdout.flush()
+
+
+def add_set_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--set", dest="sets", action="append", metavar="NAME=VALUE", default=[],
+                        help="set a parameter or option (repeatable); see 'winchocp cases'")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="winchocp", description="Dynamics and optimal control of a winch drum "
+                     "winding a heavy rope (four cases of the paper, as CasADi DAEs).")
+    from .. import __version__
+
+    parser.add_argument("--version", action="version", version=f"winchocp {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    for name in COMMAND_MODULES:
+        try:
+            module = import_module(f"{__name__}.{name}")
+        except ModuleNotFoundError as err:  # TEMPORARY while the command is being written
+            if err.name != f"{__name__}.{name}":
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def _one_line(err: Exception) -> str:
+    return " ".join(str(err).split())
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except IntegrationError as err:
+        print(f"winchocp: integration failed: {_one_line(err)}", file=sys.stderr)
+        return 1
+    except WinchError as err:  # bad input or an infeasible request
+        print(f"winchocp: error: {_one_line(err)}", file=sys.stderr)
+        return 2
+    except OSError as err:  # e.g. an output folder that cannot be written
+        print(f"winchocp: error: {err.filename or ''}: {err.strerror or err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("winchocp: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

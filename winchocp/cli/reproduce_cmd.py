@@ -1,0 +1,93 @@
+"""``winchocp reproduce``: regenerate the paper's figures from the case files."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from ..results.base import jsonable
+
+
+def register(sub) -> None:
+    p = sub.add_parser("reproduce", help="regenerate the paper's figures from cases/*.toml",
+                       description="Simulate every case file (one per figure), write one PNG "
+                       "per figure and a table of the key numbers (event times, final speeds).")
+    p.add_argument("--out", type=Path, required=True, help="output folder for PNGs and tables")
+    p.add_argument("--cases", type=Path, default=None, help="folder of case files (default: ./cases)")
+    p.add_argument("--only", action="append", default=[], metavar="STEM",
+                   help="only this case file (name without .toml; repeatable)")
+    p.set_defaults(func=run_reproduce)
+
+
+def _key_numbers(spec, label, traj) -> dict:
+    events = [{"name": e.name, "t": e.t, "x": e.x, "v": e.v} for e in traj.events]
+    return {"figure": spec.figure, "case": spec.case, "run": label, "status": traj.status,
+            "t_final": traj.t_final, "x_final": float(traj.x[-1]), "v_final": float(traj.v[-1]),
+            "v_max": float(traj.v.max()), "events": events}
+
+
+def run_reproduce(args) -> int:
+    from .. import casefiles
+    from ..fileio import write_atomic
+    from ..plotting import plot_figure
+    from ..simulate import simulate
+
+    specs = casefiles.load_all(args.cases or casefiles.default_folder())
+    if args.only:
+        known = {s.stem for s in specs}
+        missing = sorted(set(args.only) - known)
+        if missing:
+            from ..errors import unknown_name
+
+            raise unknown_name("case file", missing[0], known)
+        specs = [s for s in specs if s.stem in args.only]
+    rows, optimal = [], []
+    for k, spec in enumerate(specs, 1):
+        print(f"[{k}/{len(specs)}] Fig. {spec.figure}: {spec.title}", file=sys.stderr, flush=True)
+        if spec.kind == "optimize":
+            optimal.append(_optimal_figure(spec, args.out))
+            continue
+        trajs = [simulate(spec.case, run.params, method=spec.method, t_end=spec.t_end)
+                 for run in spec.runs]
+        plot_figure(spec, trajs, args.out / f"{spec.stem}.png")
+        rows += [_key_numbers(spec, run.label, tr) for run, tr in zip(spec.runs, trajs)]
+    table = _table(rows, optimal)
+    write_atomic(args.out / "key_numbers.json",
+                 json.dumps(jsonable({"simulations": rows, "optimal": optimal}), indent=2) + "\n")
+    write_atomic(args.out / "key_numbers.txt", table)
+    print(table)
+    print(f"figures and tables written to {args.out}/", file=sys.stderr)
+    return 0
+
+
+def _optimal_figure(spec, out: Path) -> dict:
+    from ..optimize import optimize
+    from ..plotting_optimal import plot_optimal
+
+    kwargs = {k: v for k, v in (("intervals", spec.intervals), ("degree", spec.degree)) if v}
+    res = optimize(spec.case, objective=spec.objective, params=spec.params, **kwargs)
+    plot_optimal(res, out / f"{spec.stem}.png")
+    ver = res.verification
+    return {"figure": spec.figure, "case": spec.case, "objective": spec.objective,
+            "status": res.status, "T": res.T, "objective_value": res.objective_value,
+            "switching_times": list(res.switching_times),
+            "x_error": ver.x_error, "v_error": ver.v_error,
+            "max_path_violation": ver.max_path_violation}
+
+
+def _table(rows: list[dict], optimal: list[dict]) -> str:
+    lines = [f"{'fig':>4} {'case':4} {'run':34} {'status':13} {'t_final/s':>12} {'x_final/m':>10} "
+             f"{'v_final/(m/s)':>13}  events (t/s)"]
+    for r in rows:
+        ev = ", ".join(f"{e['name']} {e['t']:.6g}" for e in r["events"])
+        lines.append(f"{r['figure']:>4} {r['case']:4} {r['run'][:34]:34} {r['status']:13} "
+                     f"{r['t_final']:12.7g} {r['x_final']:10.5g} {r['v_final']:13.5g}  {ev}")
+    if optimal:
+        lines.append("")
+        lines.append(f"{'fig':>4} {'case':4} {'objective':9} {'status':10} {'T/s':>11} "
+                     f"{'objective':>12}  switching times (s)")
+        for o in optimal:
+            sw = ", ".join(f"{t:.6g}" for t in o["switching_times"])
+            lines.append(f"{o['figure']:>4} {o['case']:4} {o['objective']:9} {o['status']:10} "
+                         f"{o['T']:11.7g} {o['objective_value']:12.7g}  {sw}")
+    return "\n".join(lines) + "\n"
