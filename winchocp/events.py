@@ -1,10 +1,12 @@
-"""Event detection on an output grid and vectorised root refinement.
+"""Event detection on an output grid and vectorised root location.
 
-CasADi's own integrator events are experimental (and reported not to fire with IDAS), so
-events are located here: guards are evaluated on the integrator's output grid, a sign change
-in the event's direction brackets the crossing, and the Illinois variant of regula falsi
-refines it by re-integrating from the grid point before the crossing.  The refinement runs in
-lockstep over many brackets so that one mapped integrator call serves a whole batch.
+CasADi's own integrator events are experimental (IDAS ignores them, CVODES fires in one
+direction only: casadi issue #4393), so events are located here.  Guards and their time
+derivatives are evaluated on the integrator's output grid; a sign change in the event's
+direction brackets a crossing; a cubic Hermite interpolant of the guard gives a first guess
+and a safeguarded Newton iteration, re-integrating from the grid point before the crossing,
+finishes it (two integrator calls for a typical event).  Many brackets are refined in
+lockstep so that one mapped integrator call serves a whole batch of runs.
 """
 from __future__ import annotations
 
@@ -13,69 +15,93 @@ from typing import Callable
 import numpy as np
 
 
-def crossings(guards: np.ndarray, directions: np.ndarray, inclusive: np.ndarray) -> list[tuple[int, int]]:
-    """Where each event guard first crosses zero in its direction.
+def crossings(guards: np.ndarray, directions: np.ndarray, inclusive: np.ndarray,
+              suppress: np.ndarray, every: np.ndarray) -> list[tuple[int, int]]:
+    """Where event guards cross zero in their direction on one stretch.
 
     ``guards`` is (events, points); column 0 is the start of the stretch.  A crossing between
-    columns j and j+1 needs the guard strictly on the "before" side at j and on or past zero at
-    j+1 (so a guard left exactly at zero by a previous event does not fire again).  Where
-    ``inclusive[e]`` is true, a guard exactly at zero at column 0 counts as "before" (used for
+    columns j and j+1 needs the guard strictly on the "before" side at j and on or past zero
+    at j+1.  ``inclusive[e]``: a guard exactly at zero at column 0 counts as "before" (for
     terminal events at the start of a run, e.g. x0 = 0 with the rope running off).
-    Returns ``(j, e)`` pairs sorted by j.
+    ``suppress[e]``: ignore column 0 (the event has just been handled there).  ``every[e]``:
+    report every crossing, not only the first.  Returns ``(j, e)`` pairs sorted by j.
     """
     h = guards * directions[:, None]  # before: h < 0, after: h >= 0
     before = h[:, :-1] < 0
     before[:, 0] |= inclusive & (h[:, 0] == 0)
+    before[:, 0] &= ~suppress
     hit = before & (h[:, 1:] >= 0)
     out = []
     for e in range(h.shape[0]):
         idx = np.flatnonzero(hit[e])
-        if idx.size:
-            out.append((int(idx[0]), e))
+        out += [(int(j), e) for j in (idx if every[e] else idx[:1])]
     return sorted(out)
 
 
-def illinois(evaluate: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, object]],
-             width: np.ndarray, h_lo: np.ndarray, h_hi: np.ndarray, h_hi_payload,
-             xtol: np.ndarray, maxiter: int = 80):
-    """Find roots of many scalar functions h_k(s) on brackets [0, width_k], in lockstep.
+def hermite_root(t0, t1, h0, h1, d0, d1, iterations: int = 24) -> np.ndarray:
+    """Root in (t0, t1) of the cubic Hermite interpolant of h (h0 < 0 <= h1), by bisection
+    (to 2**-24 of the bracket: a first guess that Newton then finishes)."""
+    dt = t1 - t0
+    lo, hi = np.zeros_like(dt), np.ones_like(dt)
+    for _ in range(iterations):
+        s = 0.5 * (lo + hi)
+        s2, s3 = s * s, s * s * s
+        val = ((2 * s3 - 3 * s2 + 1) * h0 + (s3 - 2 * s2 + s) * dt * d0
+               + (-2 * s3 + 3 * s2) * h1 + (s3 - s2) * dt * d1)
+        neg = val < 0
+        lo = np.where(neg, s, lo)
+        hi = np.where(neg, hi, s)
+    return t0 + 0.5 * (lo + hi) * dt
 
-    ``h_lo < 0 <= h_hi`` (or ``h_lo == 0``, a root at 0).  ``evaluate(idx, s)`` returns the
-    values h at ``s`` for the brackets ``idx`` and a payload (the integrated state) indexed
-    like ``idx``; ``h_hi_payload`` is the payload at ``width``, a list per bracket.
-    Returns ``(s, payload, iterations)``: for each bracket the upper end of the final bracket
-    (where the event has happened) and its payload.  A root exactly at 0 returns s = 0 and
-    payload None (the caller uses the starting state).
+
+def locate(evaluate: Callable, t_lo: np.ndarray, t_hi: np.ndarray, h_lo: np.ndarray,
+           h_hi: np.ndarray, d_lo: np.ndarray, d_hi: np.ndarray, hi_payload: list,
+           tol: np.ndarray, maxiter: int = 40):
+    """Locate many crossings h_k(t) = 0 in brackets (t_lo, t_hi], in lockstep.
+
+    ``h`` is the guard times its direction (h_lo < 0 <= h_hi, or h_lo == 0 for a root at
+    t_lo), ``d`` its time derivative.  ``evaluate(idx, t)`` integrates brackets ``idx`` to
+    times ``t`` and returns ``(h, d, payloads)``.  Returns ``(t, payloads, evaluations)``: for
+    each bracket a time within ``tol`` of the crossing on its "after" side (h >= 0), with the
+    payload there (None for a root exactly at t_lo).
     """
-    lo = np.zeros_like(width)
-    hi = width.astype(float).copy()
-    h_lo, h_hi = h_lo.astype(float).copy(), h_hi.astype(float).copy()
-    payload = list(h_hi_payload)
-    side = np.zeros(width.shape, dtype=int)
-    at_zero = h_lo == 0
-    hi[at_zero] = 0.0
-    for k in np.flatnonzero(at_zero):
+    lo, hi = t_lo.astype(float).copy(), t_hi.astype(float).copy()
+    hlo, hhi = h_lo.astype(float).copy(), h_hi.astype(float).copy()
+    t_out = hi.copy()
+    payload = list(hi_payload)
+    done = hlo == 0
+    t_out[done] = lo[done]
+    for k in np.flatnonzero(done):
         payload[k] = None
-    it = 0
-    for it in range(1, maxiter + 1):
-        active = ~at_zero & (hi - lo > xtol) & (h_hi != 0)
-        idx = np.flatnonzero(active)
+    done |= hhi == 0  # the grid point itself is the root
+    guess = hermite_root(lo, hi, hlo, hhi, d_lo, d_hi)
+    evaluations = 0
+    for _ in range(maxiter):
+        idx = np.flatnonzero(~done)
         if idx.size == 0:
             break
-        s = hi[idx] - h_hi[idx] * (hi[idx] - lo[idx]) / (h_hi[idx] - h_lo[idx])
-        mid = 0.5 * (lo[idx] + hi[idx])
-        bad = ~np.isfinite(s) | (s <= lo[idx]) | (s >= hi[idx])
-        s = np.where(bad, mid, s)
-        h, pay = evaluate(idx, s)
+        t = guess[idx]
+        h, d, pay = evaluate(idx, t)
+        evaluations += 1
         for n, k in enumerate(idx):
             if h[n] >= 0:
-                hi[k], h_hi[k], payload[k] = s[n], h[n], pay[n]
-                if side[k] == 1:
-                    h_lo[k] *= 0.5
-                side[k] = 1
+                hi[k], hhi[k] = t[n], h[n]
+                t_out[k], payload[k] = t[n], pay[n]
             else:
-                lo[k], h_lo[k] = s[n], h[n]
-                if side[k] == -1:
-                    h_hi[k] *= 0.5
-                side[k] = -1
-    return hi, payload, it
+                lo[k], hlo[k] = t[n], h[n]
+            step = -h[n] / d[n] if d[n] != 0 and np.isfinite(d[n]) else np.nan
+            if h[n] >= 0 and (abs(step) <= tol[k] or h[n] == 0):
+                done[k] = True
+                continue
+            if hi[k] - lo[k] <= tol[k]:  # bracket closed: take its "after" end
+                done[k] = True
+                continue
+            nxt = t[n] + step
+            if h[n] < 0 and abs(step) <= tol[k]:
+                nxt = t[n] + max(2 * abs(step), 0.5 * tol[k])  # step just past the root
+            if not (lo[k] < nxt <= hi[k]):  # Newton left the bracket: secant on it
+                nxt = hi[k] - hhi[k] * (hi[k] - lo[k]) / (hhi[k] - hlo[k])
+                if not (lo[k] < nxt < hi[k]):
+                    nxt = 0.5 * (lo[k] + hi[k])
+            guess[k] = nxt
+    return t_out, payload, evaluations

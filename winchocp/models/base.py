@@ -321,7 +321,10 @@ class DAE:
 
     @cached_property
     def event_function(self) -> ca.Function:
-        return self._fun("events", self.event_guards)
+        """(t, x, z, p) -> [event guards; their time derivatives], S eliminated (z ignored)."""
+        g = ca.substitute(self.event_guards, self.S, self.S_explicit)
+        rate = ca.mtimes(ca.jacobian(g, self.x), self.ode_explicit) + ca.jacobian(g, self.t)
+        return self._fun("events", ca.vertcat(g, rate))
 
     @cached_property
     def tension_function(self) -> ca.Function:

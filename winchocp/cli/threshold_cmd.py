@@ -1,0 +1,159 @@
+"""``winchocp threshold`` and ``winchocp sweep``: the threshold torque and its continuation."""
+from __future__ import annotations
+
+import io
+import json
+import math
+import sys
+from pathlib import Path
+
+from ..errors import InfeasibleError, ParameterError
+from . import add_set_argument, emit_json, parse_sets
+
+
+def register(sub) -> None:
+    p = sub.add_parser("threshold", help="smallest constant torque that winds the whole rope",
+                       description="Compute the threshold torque M* (N m) from rest, dM*/dp for "
+                       "every physical parameter, and verify it by simulation at M*(1 -+ 1e-6).")
+    p.add_argument("case", help="ex1, ex2, ex3, ex4 (or an alias)")
+    add_set_argument(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.set_defaults(func=run_threshold)
+
+    s = sub.add_parser("sweep", help="threshold torque along a parameter range (continuation)",
+                       description="Compute M* for N values of one parameter, each solve warm-"
+                       "started from the last; write CSV + PNG (M* and max_x ms g r vs the parameter).")
+    s.add_argument("case", help="ex1, ex2, ex3, ex4 (or an alias)")
+    s.add_argument("--param", required=True, help="the parameter to vary, e.g. gr")
+    s.add_argument("--from", dest="start", required=True, type=float, help="first value")
+    s.add_argument("--to", dest="stop", required=True, type=float, help="last value")
+    s.add_argument("--num", required=True, type=int, help="number of values (>= 1)")
+    add_set_argument(s)
+    s.add_argument("--out", type=Path, default=Path("."), help="output folder (default .)")
+    s.set_defaults(func=run_sweep)
+
+
+def run_threshold(args) -> int:
+    from ..threshold import threshold
+
+    res = threshold(args.case, parse_sets(args.sets))
+    if args.json:
+        emit_json(res.report())
+    else:
+        print(res.summary())
+    return 0 if res.status == "verified" else 1
+
+
+def sweep(case, param: str, values, sets: dict | None = None, progress=None) -> list[dict]:
+    """Thresholds along ``values`` of ``param`` (continuation); one row per value.
+
+    A value without a threshold in reach gives a row with ``threshold`` NaN and the reason
+    in ``error``; the next solve then starts cold.
+    """
+    from ..models import get_model
+    from ..threshold import threshold
+
+    model = get_model(case)
+    sets = dict(sets or {})
+    if param in model.option_map:
+        raise ParameterError("--param", f"{param!r} is an option, not a numeric parameter",
+                             ", ".join(n for n in model.parameter_map if n not in ("M", "v0")))
+    if param not in model.parameter_map or param in ("M", "v0"):
+        from ..errors import unknown_name
+
+        raise unknown_name(f"sweep parameter of case {model.name}", param,
+                           [n for n in model.parameter_map if n not in ("M", "v0")])
+    for v in values:  # all bad input is reported before the first solve
+        model.resolve({**sets, param: v})
+    rows, last = [], None
+    for i, v in enumerate(values):
+        row = {param: float(v)}
+        try:
+            res = threshold(model, {**sets, param: v}, verify=False, start=last)
+            last = res
+            row.update(threshold=res.threshold, static_max=res.static_max,
+                       static_torque=res.static_torque, method=res.method,
+                       touching_x=res.touching["x"], iterations=res.iterations,
+                       integrations=res.integrations, error="")
+            row.update({f"dM/d{k}": s for k, s in res.sensitivities.items()})
+        except InfeasibleError as err:
+            last = None
+            row.update(threshold=math.nan, error=" ".join(str(err).split()))
+        rows.append(row)
+        if progress:
+            progress(i + 1, len(values), row)
+    return rows
+
+
+def _progress(i: int, n: int, row: dict, width: int = 30) -> None:
+    done = int(width * i / n)
+    (name, value), m = next(iter(row.items())), row.get("threshold", math.nan)
+    sys.stderr.write(f"\r[{'#' * done}{'.' * (width - done)}] {i}/{n}  {name} = {value:.6g}  "
+                     f"M* = {m:.10g} N m ")
+    if i == n:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
+
+
+def to_csv(rows: list[dict]) -> str:
+    keys: list[str] = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    buf = io.StringIO()
+    buf.write(",".join(keys) + "\n")
+    for r in rows:
+        cells = []
+        for k in keys:
+            v = r.get(k, "")
+            cells.append(f"{v:.15g}" if isinstance(v, float) else json.dumps(v) if isinstance(v, str) and "," in v else str(v))
+        buf.write(",".join(cells) + "\n")
+    return buf.getvalue()
+
+
+def plot_sweep(rows: list[dict], case: str, param: str, path: Path) -> Path:
+    """PNG: M* and the static maximum of the gravity torque against the parameter."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..fileio import save_figure
+
+    xs = [r[param] for r in rows]
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    ax.plot(xs, [r.get("threshold", math.nan) for r in rows], "o-", ms=3, label="threshold torque M*")
+    ax.plot(xs, [r.get("static_max", math.nan) for r in rows], "--", label=r"static max$_x$ $m_s g r$")
+    ax.plot(xs, [r.get("static_torque", math.nan) for r in rows], ":", label=r"$m_s(x_0) g r(x_0)$")
+    ax.set_xlabel(param)
+    ax.set_ylabel("torque (N m)")
+    ax.set_title(f"{case}: threshold torque vs {param}")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    try:
+        return save_figure(fig, path)
+    finally:
+        plt.close(fig)
+
+
+def run_sweep(args) -> int:
+    import numpy as np
+
+    from ..fileio import write_atomic
+    from ..models import get_model
+
+    if args.num < 1:
+        raise ParameterError("--num", f"{args.num} is not a positive count", "an integer >= 1")
+    for flag, v in (("--from", args.start), ("--to", args.stop)):
+        if not math.isfinite(v):
+            raise ParameterError(flag, f"{v!r} is not finite", "a finite number")
+    model = get_model(args.case)
+    values = np.linspace(args.start, args.stop, args.num)
+    rows = sweep(model, args.param, values, parse_sets(args.sets), progress=_progress)
+    if all(not math.isfinite(r["threshold"]) for r in rows):
+        raise InfeasibleError("M", f"no threshold in reach for any {args.param}: {rows[0]['error']}")
+    stem = args.out / f"threshold_sweep_{model.name}_{args.param}"
+    csv = write_atomic(stem.with_suffix(".csv"), to_csv(rows))
+    png = plot_sweep(rows, model.name, args.param, stem.with_suffix(".png"))
+    print(f"{len(rows)} thresholds written to {csv} and {png}")
+    return 0

@@ -1,0 +1,169 @@
+"""SUNDIALS integrators built from a model's DAE, cached and called in batches.
+
+One integrator per (DAE, method, tolerances, grid size) is built once.  It integrates one
+stretch [t_start, t_start + span] in the scaled time tau in [0, 1], t = t_start + span tau,
+with ``t_start`` and ``span`` appended to the DAE parameters: the same integrator serves every
+stretch of every run.  IDAS integrates the DAE with S algebraic; CVODES the ODE form with S
+eliminated (Adams-Moulton: the equations are not stiff).  Both carry the work of the torque,
+W = integral of M omega dt, as an error-controlled quadrature.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+
+import casadi as ca
+import numpy as np
+
+from .models import DAE
+
+METHODS = ("idas", "cvodes")
+_CACHE: dict[tuple, ca.Function] = {}
+_MAP_CACHE: dict[tuple, ca.Function] = {}
+_STDERR_SINK = None
+
+
+def integrator(dae: DAE, method: str, rtol: float, atol: float, n: int) -> ca.Function:
+    """Integrator of one stretch with ``n`` equally spaced outputs (tau = 1/n, ..., 1).
+
+    Inputs ``x0``, ``z0`` (IDAS only), ``p = [dae.p, t_start, span]``; outputs ``xf``,
+    ``zf`` (IDAS) and ``qf``, the work of the torque since ``t_start`` (J).
+    """
+    key = (id(dae), method, rtol, atol, n)
+    if key not in _CACHE:
+        t_start, span, tau = ca.SX.sym("t_start"), ca.SX.sym("span"), ca.SX.sym("tau")
+        explicit = method == "cvodes"
+        base = dae.dict(explicit=explicit)
+        power = dae.outputs["power"]
+        if explicit:
+            power = ca.substitute(power, dae.S, dae.S_explicit)
+        # Past a terminal event (x > l or x < 0) the stretch goes on to its end before the
+        # event is seen, and the equations turn singular there (negative hanging mass).  The
+        # physics is therefore evaluated at x clamped to [0, l]: identical inside the rope's
+        # range, a harmless continuation outside it.
+        length = dae.p[dae.p_names.index("l")]
+        inside = ca.vertcat(ca.fmin(ca.fmax(dae.x[0], 0), length), dae.x[1])
+        old = ca.vertcat(dae.t, dae.x)
+        new = ca.vertcat(t_start + span * tau, inside)
+        spec = {"t": tau, "x": dae.x, "p": ca.vertcat(dae.p, t_start, span),
+                "ode": span * ca.vertcat(dae.x[1], ca.substitute(base["ode"][1], old, new)),
+                "quad": span * ca.substitute(power, old, new)}
+        opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 50000, "quad_err_con": True,
+                "disable_internal_warnings": True}
+        if explicit:
+            opts.update(linear_multistep_method="adams", nonlinear_solver_iteration="functional")
+        else:
+            spec["z"] = dae.z
+            spec["alg"] = ca.substitute(base["alg"], old, new)
+        grid = np.linspace(0.0, 1.0, n + 1)[1:]
+        _CACHE[key] = ca.integrator(f"{dae.model.name}_{method}_{n}", method, spec, 0.0, grid, opts)
+    return _CACHE[key]
+
+
+def mapped(f: ca.Function, batch: int) -> ca.Function:
+    """``f`` mapped over ``batch`` columns on two threads (cached)."""
+    if batch == 1:
+        return f
+    key = (id(f), batch)
+    if key not in _MAP_CACHE:
+        _MAP_CACHE[key] = f.map(batch, "thread", 2)
+    return _MAP_CACHE[key]
+
+
+def pointwise(f: ca.Function, t, X, P) -> np.ndarray:
+    """Evaluate a (t, x, z, p) function of the DAE column by column (z = consistent S)."""
+    t = np.atleast_1d(np.asarray(t, dtype=float)).reshape(1, -1)
+    return np.asarray(f(t, X, 0.0, P))
+
+
+def consistent_tension(dae: DAE, t, X, P) -> np.ndarray:
+    """The S (1 x B) solving the algebraic equation exactly at states X (2 x B)."""
+    return pointwise(dae.tension_function, t, X, P).reshape(1, -1)
+
+
+def run_batch(f: ca.Function, dae: DAE, method: str, x0, p, stats: list | None = None):
+    """Integrate B stretches in one mapped call.
+
+    ``x0`` is (2, B), ``p`` (P + 2, B).  Returns ``X`` (B, 2, n), ``Z`` (B, n; the
+    integrator's own S, NaN for CVODES), ``Q`` (B, n)
+    and a list with the exception of every stretch that failed (None where it succeeded).
+    A failure of the mapped call is narrowed down by integrating the stretches one by one.
+    ``stats`` (one dict per stretch) receives integrator counters where they are available.
+    """
+    batch = x0.shape[1]
+    n = f.size2_out("xf")
+    z0 = consistent_tension(dae, p[-2], x0, p[:-2]) if method == "idas" else None
+    errors: list = [None] * batch
+    try:
+        out = _call(f, batch, x0, z0, p, method)
+        X, Q = np.asarray(out["xf"]), np.asarray(out["qf"])
+        Z = np.asarray(out["zf"]) if method == "idas" else None
+        if batch == 1 and stats is not None:
+            st = f.stats()
+            for key, name in (("steps", "nsteps"), ("rhs_evals", "nfevals"), ("jac_evals", "nlinsetups")):
+                stats[0][key] += int(st.get(name, 0))
+    except RuntimeError as err:
+        if batch == 1:
+            errors[0] = err
+            X, Z, Q = np.full((2, n), np.nan), np.full((1, n), np.nan), np.full((1, n), np.nan)
+        else:
+            X, Z, Q = np.zeros((2, n * batch)), np.zeros((1, n * batch)), np.zeros((1, n * batch))
+            for k in range(batch):
+                sl = slice(k * n, (k + 1) * n)
+                xk, zk, qk, ek = run_batch(f, dae, method, x0[:, k:k + 1], p[:, k:k + 1],
+                                           None if stats is None else stats[k:k + 1])
+                X[:, sl], Q[:, sl], errors[k] = xk[0], qk[0], ek[0]
+                if Z is not None:
+                    Z[:, sl] = zk[0]
+    if stats is not None:
+        for s in stats:
+            s["integrator_calls"] += 1
+    X = X.reshape(2, batch, n).transpose(1, 0, 2)
+    Q = Q.reshape(batch, n)
+    Z = np.full((batch, n), np.nan) if Z is None else Z.reshape(batch, n)  # CVODES has no S
+    return X, Z, Q, errors
+
+
+def _call(f: ca.Function, batch: int, x0, z0, p, method: str) -> dict:
+    """IDAS is handed the exact consistent S, and IDACalcIC then only has to find the state
+    derivatives; its line search is seen to fail now and then when the S it is handed is
+    already consistent (near x = l).  On that failure the call is repeated with S offset,
+    which IDACalcIC corrects in one Newton step (the algebraic equation is linear in S).
+    """
+    args = {"x0": x0, "p": p}
+    if method == "idas":
+        args["z0"] = z0
+    try:
+        with _captured_stderr():
+            return mapped(f, batch)(**args)
+    except RuntimeError as err:
+        if method != "idas" or "IDACalcIC" not in str(err):
+            raise
+        with _captured_stderr():
+            return mapped(f, batch)(**{**args, "z0": z0 + 1.0 + np.abs(z0)})
+
+
+@contextlib.contextmanager
+def _captured_stderr():
+    """Keep SUNDIALS' C-level messages off the terminal; on failure, add them to the error."""
+    global _STDERR_SINK
+    if _STDERR_SINK is None:
+        _STDERR_SINK = tempfile.TemporaryFile()
+    sink = _STDERR_SINK
+    sink.seek(0)
+    sink.truncate()
+    saved = os.dup(2)
+    os.dup2(sink.fileno(), 2)
+    try:
+        yield
+    except RuntimeError as err:
+        os.dup2(saved, 2)
+        sink.seek(0)
+        text = " ".join(sink.read().decode(errors="replace").split())
+        if text:
+            raise RuntimeError(f"{err} SUNDIALS: {text}") from None
+        raise
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
