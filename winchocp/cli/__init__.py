@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from importlib import import_module
 from typing import Any, Sequence
@@ -95,6 +96,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except WinchError as err:  # bad input or an infeasible request
         print(f"winchocp: error: {_one_line(err)}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # e.g. piped into head: stop quietly
+        sys.stdout = open(os.devnull, "w")
+        return 0
     except OSError as err:  # e.g. an output folder that cannot be written
         print(f"winchocp: error: {err.filename or ''}: {err.strerror or err}", file=sys.stderr)
         return 2

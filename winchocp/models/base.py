@@ -46,9 +46,13 @@ class Parameter:
 
     @property
     def allowed(self) -> str:
+        if self.low == -math.inf and self.high == math.inf:
+            return f"any finite number ({self.unit})"
+        if self.low == 0 and self.high == math.inf:
+            return f"a finite number {'>' if self.low_open else '>='} 0 ({self.unit})"
         lo = "(" if self.low_open else "["
         hi = ")" if self.high_open else "]"
-        return f"a finite number in {lo}{self.low:g}, {self.high:g}{hi} {self.unit}".rstrip()
+        return f"a finite number in {lo}{self.low:g}, {self.high:g}{hi} ({self.unit})"
 
     def check(self, value: Any) -> float:
         """Return ``value`` as a float, or raise :class:`ParameterError`."""
