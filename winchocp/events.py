@@ -38,70 +38,79 @@ def crossings(guards: np.ndarray, directions: np.ndarray, inclusive: np.ndarray,
     return sorted(out)
 
 
-def hermite_root(t0, t1, h0, h1, d0, d1, iterations: int = 24) -> np.ndarray:
-    """Root in (t0, t1) of the cubic Hermite interpolant of h (h0 < 0 <= h1), by bisection
-    (to 2**-24 of the bracket: a first guess that Newton then finishes)."""
-    dt = t1 - t0
-    lo, hi = np.zeros_like(dt), np.ones_like(dt)
-    for _ in range(iterations):
-        s = 0.5 * (lo + hi)
-        s2, s3 = s * s, s * s * s
-        val = ((2 * s3 - 3 * s2 + 1) * h0 + (s3 - 2 * s2 + s) * dt * d0
-               + (-2 * s3 + 3 * s2) * h1 + (s3 - s2) * dt * d1)
-        neg = val < 0
-        lo = np.where(neg, s, lo)
-        hi = np.where(neg, hi, s)
-    return t0 + 0.5 * (lo + hi) * dt
+def hermite_root(t0, t1, h0, h1, d0, d1, iterations: int = 30) -> np.ndarray:
+    """Root in (t0, t1) of the cubic Hermite interpolant of h (h0 < 0 <= h1): a first guess
+    that the integrator-backed Newton iteration then finishes."""
+    out = np.empty(len(t0))
+    for k in range(len(t0)):
+        dt = t1[k] - t0[k]
+        a0, a1, b0, b1 = h0[k], h1[k], dt * d0[k], dt * d1[k]
+        lo, hi = 0.0, 1.0
+        for _ in range(iterations):
+            s = 0.5 * (lo + hi)
+            s2 = s * s
+            s3 = s2 * s
+            val = (2 * s3 - 3 * s2 + 1) * a0 + (s3 - 2 * s2 + s) * b0 + (3 * s2 - 2 * s3) * a1 + (s3 - s2) * b1
+            if val < 0:
+                lo = s
+            else:
+                hi = s
+        out[k] = t0[k] + 0.5 * (lo + hi) * dt
+    return out
 
 
 def locate(evaluate: Callable, t_lo: np.ndarray, t_hi: np.ndarray, h_lo: np.ndarray,
            h_hi: np.ndarray, d_lo: np.ndarray, d_hi: np.ndarray, hi_payload: list,
-           tol: np.ndarray, maxiter: int = 40):
+           tol: np.ndarray, taylor: float = 1e-7, maxiter: int = 40):
     """Locate many crossings h_k(t) = 0 in brackets (t_lo, t_hi], in lockstep.
 
     ``h`` is the guard times its direction (h_lo < 0 <= h_hi, or h_lo == 0 for a root at
     t_lo), ``d`` its time derivative.  ``evaluate(idx, t)`` integrates brackets ``idx`` to
-    times ``t`` and returns ``(h, d, payloads)``.  Returns ``(t, payloads, evaluations)``: for
-    each bracket a time within ``tol`` of the crossing on its "after" side (h >= 0), with the
-    payload there (None for a root exactly at t_lo).
+    times ``t`` and returns ``(h, d, payloads)`` (h is NaN where the integration failed).
+    Once a Newton step ``delta = -h/d`` is shorter than ``taylor`` seconds, the crossing is
+    taken at ``t + delta``, reached from the evaluated point by a Taylor step.
+
+    Returns ``(t, payloads, deltas, failed)`` per bracket: the crossing time, the payload of
+    the point it is reached from (None: the bracket's start), the Taylor step from there, and
+    whether an integration failed.
     """
     lo, hi = t_lo.astype(float).copy(), t_hi.astype(float).copy()
     hlo, hhi = h_lo.astype(float).copy(), h_hi.astype(float).copy()
-    t_out = hi.copy()
-    payload = list(hi_payload)
-    done = hlo == 0
-    t_out[done] = lo[done]
-    for k in np.flatnonzero(done):
+    t_out, payload = hi.copy(), list(hi_payload)
+    delta = np.zeros_like(lo)
+    failed = np.zeros(lo.shape, dtype=bool)
+    done = (hlo == 0) | (hhi == 0)
+    t_out[hlo == 0] = lo[hlo == 0]
+    for k in np.flatnonzero(hlo == 0):
         payload[k] = None
-    done |= hhi == 0  # the grid point itself is the root
     guess = hermite_root(lo, hi, hlo, hhi, d_lo, d_hi)
-    evaluations = 0
     for _ in range(maxiter):
         idx = np.flatnonzero(~done)
         if idx.size == 0:
             break
         t = guess[idx]
         h, d, pay = evaluate(idx, t)
-        evaluations += 1
         for n, k in enumerate(idx):
+            if not np.isfinite(h[n]):
+                done[k] = failed[k] = True
+                continue
             if h[n] >= 0:
                 hi[k], hhi[k] = t[n], h[n]
-                t_out[k], payload[k] = t[n], pay[n]
             else:
                 lo[k], hlo[k] = t[n], h[n]
-            step = -h[n] / d[n] if d[n] != 0 and np.isfinite(d[n]) else np.nan
-            if h[n] >= 0 and (abs(step) <= tol[k] or h[n] == 0):
+            step = -h[n] / d[n] if d[n] != 0 and np.isfinite(d[n]) else np.inf
+            if abs(step) <= max(taylor, tol[k]) and lo[k] <= t[n] + step <= hi[k]:
                 done[k] = True
+                t_out[k], payload[k], delta[k] = t[n] + step, pay[n], step
                 continue
-            if hi[k] - lo[k] <= tol[k]:  # bracket closed: take its "after" end
+            if hi[k] - lo[k] <= tol[k]:  # bracket closed without a usable derivative
                 done[k] = True
+                t_out[k], payload[k], delta[k] = t[n], pay[n], 0.0
                 continue
             nxt = t[n] + step
-            if h[n] < 0 and abs(step) <= tol[k]:
-                nxt = t[n] + max(2 * abs(step), 0.5 * tol[k])  # step just past the root
-            if not (lo[k] < nxt <= hi[k]):  # Newton left the bracket: secant on it
+            if not (lo[k] < nxt < hi[k]):  # Newton left the bracket: secant on it
                 nxt = hi[k] - hhi[k] * (hi[k] - lo[k]) / (hhi[k] - hlo[k])
                 if not (lo[k] < nxt < hi[k]):
                     nxt = 0.5 * (lo[k] + hi[k])
             guess[k] = nxt
-    return t_out, payload, evaluations
+    return t_out, payload, delta, failed

@@ -53,7 +53,9 @@ def integrator(dae: DAE, method: str, rtol: float, atol: float, n: int) -> ca.Fu
                 "disable_internal_warnings": True}
         if explicit:
             opts.update(linear_multistep_method="adams", nonlinear_solver_iteration="functional")
-        else:
+        else:  # error control on x, v only: S follows from them (index 1), and near x = l,
+            # where S -> 0, a tight atol on S would ask for x beyond double precision
+            opts["suppress_algebraic"] = True
             spec["z"] = dae.z
             spec["alg"] = ca.substitute(base["alg"], old, new)
         grid = np.linspace(0.0, 1.0, n + 1)[1:]

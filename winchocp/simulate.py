@@ -1,6 +1,6 @@
 """Simulation of a case with SUNDIALS: IDAS on the DAE, CVODES on its ODE form.
 
-A run advances in stretches (a quarter of ``t_end``, cut at torque breaks) through the cached
+A run advances in stretches (all of ``t_end``, cut at torque breaks and events) through the cached
 integrators of :mod:`winchocp.integrators`.  After each stretch the event guards are checked
 on the output grid; crossings are located (:mod:`winchocp.events`) and acted on: a terminal
 event ends the run, a switch changes the model's mode (case 2) and restarts from the event,
@@ -21,7 +21,7 @@ from .integrators import METHODS, consistent_tension, integrator, pointwise, run
 from .models import DAE, get_model
 from .results.trajectory import EventRecord, SolverStats, Trajectory
 
-_STRETCHES = 4  # per t_end: bounds the work done past a terminal event
+_STRETCHES = 1  # per t_end; past a terminal event the integrator runs on harmlessly (x clamped)
 
 
 @dataclass
@@ -165,17 +165,20 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
         run.keep(0.0, x0, 0.0, run.p(model))
         runs.append(run)
         groups.setdefault(model.option_key(options), []).append(run)
+    done = {}
     for key, members in groups.items():
-        _advance(model, model.dae(dict(key)), members, method, rtol, atol, n_points)
-    return [_assemble(model, model.dae(r.options), r, method, rtol, atol) for r in runs]
+        dae = model.dae(dict(key))
+        _advance(model, dae, members, method, rtol, atol, n_points)
+        done.update(zip(map(id, members), _assemble(model, dae, members, method, rtol, atol)))
+    return [done[id(r)] for r in runs]
 
 
 # -- the engine -----------------------------------------------------------------------------
 def _guards(dae: DAE, t, X, P):
-    """Event guards and their time derivatives at columns (t, X, P): two (E, N) arrays."""
+    """At columns (t, X, P): guards (E, N), their rates (E, N), x' (2, N), x'' (2, N), power (N)."""
     out = pointwise(dae.event_function, t, X, P)
-    n_ev = len(dae.events)
-    return out[:n_ev], out[n_ev:]
+    e = len(dae.events)
+    return out[:e], out[e:2 * e], out[2 * e:2 * e + 2], out[2 * e + 2:2 * e + 4], out[-1]
 
 
 def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) -> None:
@@ -199,8 +202,8 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
         T = t0[:, None] + spans[:, None] * tau  # (B, n+1), column 0 = start
         XX = np.concatenate([x0.T[:, :, None], X], axis=2)  # (B, 2, n+1)
         QQ = np.concatenate([np.zeros((len(act), 1)), Q], axis=1)
-        G, D = _guards(dae, T.ravel(), XX.transpose(1, 0, 2).reshape(2, -1), np.repeat(P[:-2], n + 1, axis=1))
-        G, D = G.reshape(-1, len(act), n + 1), D.reshape(-1, len(act), n + 1)
+        cols = _guards(dae, T.ravel(), XX.transpose(1, 0, 2).reshape(2, -1), np.repeat(P[:-2], n + 1, axis=1))
+        G, D, XD, XDD, PW = (c.reshape(-1, len(act), n + 1) for c in cols)
         requests = []  # (run, event, column before the crossing)
         for i, r in enumerate(act):
             if errors[i] is not None:
@@ -210,7 +213,10 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
                 requests.append((i, e, j))
                 if dae.events[e].action != "continue":
                     break
-        located = _locate(dae, method, f_step, act, requests, T, XX, QQ, P, G, D, directions)
+        located = _locate(dae, method, f_step, act, requests, T, XX, QQ, P, (G, D, XD, XDD, PW), directions)
+        for (i, _, _), loc in zip(requests, located):
+            if loc is None and errors[i] is None:
+                errors[i] = "integrator failure while locating an event"
         for i, r in enumerate(act):
             if errors[i] is not None:
                 _failed_stretch(r, spans[i], method, errors[i])
@@ -240,33 +246,42 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
                 r.mode, r.just_fired = spec.to_mode, {e}
 
 
-def _locate(dae, method, f_step, act, requests, T, XX, QQ, P, G, D, directions):
-    """Locate every requested crossing; (t, x, work since the grid point) for each."""
+def _locate(dae, method, f_step, act, requests, T, XX, QQ, P, cols, directions):
+    """Locate every requested crossing: (t, x, work since the grid point), None on failure."""
     if not requests:
         return []
+    G, D, XD, XDD, PW = cols
     ri, ei, ji = (np.array(c) for c in zip(*requests))
     d = directions[ei]
     t_lo, t_hi = T[ri, ji], T[ri, ji + 1]
     x_lo, p_lo = XX[ri, :, ji].T, P[:-2, ri]
-    hi_payload = [(XX[r, :, j + 1].copy(), QQ[r, j + 1] - QQ[r, j]) for r, j in zip(ri, ji)]
+    hi_payload = [(XX[r, :, j + 1], QQ[r, j + 1] - QQ[r, j], XD[:, r, j + 1], XDD[:, r, j + 1],
+                   PW[0, r, j + 1]) for r, j in zip(ri, ji)]
 
     def evaluate(idx, t):
         pp = np.vstack([p_lo[:, idx], t_lo[idx], t - t_lo[idx]])
         X1, _, Q1, errors = run_batch(f_step, dae, method, x_lo[:, idx], pp, [act[k].stats for k in ri[idx]])
-        bad = next((e for e in errors if e is not None), None)
-        if bad is not None:
-            raise bad
-        g, dg = _guards(dae, t, X1[:, :, 0].T, p_lo[:, idx])
+        g, dg, xd, xdd, pw = _guards(dae, t, X1[:, :, 0].T, p_lo[:, idx])
         cols = np.arange(idx.size)
-        return (d[idx] * g[ei[idx], cols], d[idx] * dg[ei[idx], cols],
-                [(X1[n, :, 0], Q1[n, 0]) for n in range(idx.size)])
+        h = d[idx] * g[ei[idx], cols]
+        h[[e is not None for e in errors]] = np.nan
+        return h, d[idx] * dg[ei[idx], cols], [(X1[n, :, 0], Q1[n, 0], xd[:, n], xdd[:, n], pw[n])
+                                               for n in range(idx.size)]
 
     tol = 1e-13 * np.maximum(1.0, np.abs(t_hi)) + 1e-13
-    t_ev, payload, _ = locate(evaluate, t_lo, t_hi, d * G[ei, ri, ji], d * G[ei, ri, ji + 1],
-                              d * D[ei, ri, ji], d * D[ei, ri, ji + 1], hi_payload, tol)
-    return [(float(t_ev[k]), x_lo[:, k].copy(), 0.0) if pay is None
-            else (float(t_ev[k]), np.asarray(pay[0], float), float(pay[1]))
-            for k, pay in enumerate(payload)]
+    t_ev, payload, delta, failed = locate(evaluate, t_lo, t_hi, d * G[ei, ri, ji], d * G[ei, ri, ji + 1],
+                                          d * D[ei, ri, ji], d * D[ei, ri, ji + 1], hi_payload, tol)
+    out = []
+    for k, pay in enumerate(payload):
+        if failed[k]:
+            out.append(None)
+        elif pay is None:  # the crossing is the grid point itself
+            out.append((float(t_ev[k]), x_lo[:, k].copy(), 0.0))
+        else:  # Taylor step of length delta from the integrated point
+            x, w, xd, xdd, pw = pay
+            dt = delta[k]
+            out.append((float(t_ev[k]), np.asarray(x + xd * dt + 0.5 * xdd * dt * dt, float), float(w + pw * dt)))
+    return out
 
 
 def _failed_stretch(r: _Run, span: float, method: str, err) -> None:
@@ -278,35 +293,43 @@ def _failed_stretch(r: _Run, span: float, method: str, err) -> None:
                      f"v = {r.x[1]:.6g} m/s): {' '.join(str(err).split())}")
 
 
-def _assemble(model, dae: DAE, r: _Run, method, rtol, atol) -> Trajectory:
-    t = np.concatenate([pc[0] for pc in r.pieces])
-    X = np.concatenate([pc[1] for pc in r.pieces], axis=1)
-    W = np.concatenate([pc[2] for pc in r.pieces])
-    P = np.concatenate([pc[3] for pc in r.pieces], axis=1)
-    # S at the output points from the algebraic equation at the integrated state (as DAE codes
-    # do at output times: IDAS's interpolated S is consistent only to about rtol |S|).
-    S = consistent_tension(dae, t, X, P).ravel()
-    alg = np.asarray(dae.alg_function(t.reshape(1, -1), X, S.reshape(1, -1), P)).ravel()
-    own = np.concatenate([pc[4] for pc in r.pieces])
-    has = np.isfinite(own)
-    own_alg = np.asarray(dae.alg_function(t[has].reshape(1, -1), X[:, has], own[has].reshape(1, -1),
-                                          P[:, has])).ravel() if method == "idas" and has.any() else np.zeros(1)
-    out = np.asarray(dae.output_function(t.reshape(1, -1), X, S.reshape(1, -1), P))
-    o = dict(zip(dae.output_names, out.reshape(len(dae.output_names), -1)))
-    extra = {k: v for k, v in o.items() if k not in ("omega", "r", "ms", "mb", "a", "S", "taut")}
-    extra["work"] = W
-    energy_error = None
-    if dae.has_energy:
-        energy = o["kinetic"] + o["potential"]
-        energy_error = float(np.max(np.abs(W - (energy - energy[0]))))
-    params = dict(r.values)
-    if len(r.torques) > 1:
-        params["M"] = None  # a torque schedule was given
-    return Trajectory(
-        case=model.name, method=method, params=params, options=dict(r.options),
-        t=t, x=X[0], v=X[1], S=S, omega=o["omega"], r=o["r"], ms=o["ms"], mb=o["mb"],
-        a=o["a"], taut=o["taut"], mode=P[-1].astype(int), events=tuple(r.events),
-        status=r.status or "t_end", message=r.message,
-        max_alg_residual=float(np.max(np.abs(alg))), energy_balance_error=energy_error,
-        stats=SolverStats(**r.stats, interpolated_alg_residual=float(np.max(np.abs(own_alg)))),
-        rtol=rtol, atol=atol, extra=extra)
+def _assemble(model, dae: DAE, runs: list[_Run], method, rtol, atol) -> list[Trajectory]:
+    """Turn finished runs into Trajectories; the outputs of all runs in one evaluation.
+
+    S at the output points comes from the algebraic equation at the integrated state, as DAE
+    codes do at output times (IDAS's interpolated S is consistent only to about rtol |S|;
+    how far it was is kept in ``stats.interpolated_alg_residual``).
+    """
+    parts = [[np.concatenate([pc[k] for pc in r.pieces], axis=-1) for k in range(5)] for r in runs]
+    sizes = [p[0].size for p in parts]
+    t, X, W, P, own = (np.concatenate([p[k] for p in parts], axis=-1) for k in range(5))
+    out = pointwise(dae.assembly_function, t, X, P)
+    own_alg = np.zeros(t.size)
+    if method == "idas":
+        has = np.isfinite(own)
+        own_alg[has] = np.asarray(dae.alg_function(t[has].reshape(1, -1), X[:, has],
+                                                   own[has].reshape(1, -1), P[:, has])).ravel()
+    names = ("S", "alg") + dae.output_names
+    result, start = [], 0
+    for r, size in zip(runs, sizes):
+        sl = slice(start, start + size)
+        start += size
+        o = dict(zip(names, out[:, sl]))
+        extra = {k: v for k, v in o.items() if k not in ("S", "alg", "omega", "r", "ms", "mb", "a", "taut")}
+        extra["work"] = W[sl]
+        energy_error = None
+        if dae.has_energy:
+            energy = o["kinetic"] + o["potential"]
+            energy_error = float(np.max(np.abs(W[sl] - (energy - energy[0]))))
+        params = dict(r.values)
+        if len(r.torques) > 1:
+            params["M"] = None  # a torque schedule was given
+        result.append(Trajectory(
+            case=model.name, method=method, params=params, options=dict(r.options),
+            t=t[sl], x=X[0, sl], v=X[1, sl], S=o["S"], omega=o["omega"], r=o["r"], ms=o["ms"],
+            mb=o["mb"], a=o["a"], taut=o["taut"], mode=P[-1, sl].astype(int), events=tuple(r.events),
+            status=r.status or "t_end", message=r.message,
+            max_alg_residual=float(np.max(np.abs(o["alg"]))), energy_balance_error=energy_error,
+            stats=SolverStats(**r.stats, interpolated_alg_residual=float(np.max(np.abs(own_alg[sl])))),
+            rtol=rtol, atol=atol, extra=extra))
+    return result

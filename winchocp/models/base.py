@@ -18,6 +18,7 @@ from functools import cached_property
 from typing import Any, Callable, Mapping
 
 import casadi as ca
+import numpy as np
 
 from ..errors import ParameterError, unknown_name
 
@@ -56,12 +57,12 @@ class Parameter:
 
     def check(self, value: Any) -> float:
         """Return ``value`` as a float, or raise :class:`ParameterError`."""
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            try:
-                value = float(value)
-            except (TypeError, ValueError):
-                raise ParameterError(self.name, f"{value!r} is not a number", self.allowed) from None
-        value = float(value)
+        if isinstance(value, (bool, np.bool_)):
+            raise ParameterError(self.name, f"{value!r} is not a number", self.allowed)
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            raise ParameterError(self.name, f"{value!r} is not a number", self.allowed) from None
         bad = not math.isfinite(value)
         bad |= value < self.low or (self.low_open and value == self.low)
         bad |= value > self.high or (self.high_open and value == self.high)
@@ -325,10 +326,23 @@ class DAE:
 
     @cached_property
     def event_function(self) -> ca.Function:
-        """(t, x, z, p) -> [event guards; their time derivatives], S eliminated (z ignored)."""
+        """(t, x, z, p) -> [guards; their time derivatives; x'; x''; power], S eliminated.
+
+        The derivatives let an event time found by Newton be reached by a Taylor step.
+        """
+        def d_dt(expr):
+            return ca.mtimes(ca.jacobian(expr, self.x), self.ode_explicit) + ca.jacobian(expr, self.t)
+
         g = ca.substitute(self.event_guards, self.S, self.S_explicit)
-        rate = ca.mtimes(ca.jacobian(g, self.x), self.ode_explicit) + ca.jacobian(g, self.t)
-        return self._fun("events", ca.vertcat(g, rate))
+        power = ca.substitute(self.outputs["power"], self.S, self.S_explicit)
+        return self._fun("events", ca.vertcat(g, d_dt(g), self.ode_explicit, d_dt(self.ode_explicit), power))
+
+    @cached_property
+    def assembly_function(self) -> ca.Function:
+        """(t, x, z, p) -> [S; alg(S); outputs...] with S from the algebraic equation."""
+        alg = ca.substitute(self.alg, self.S, self.S_explicit)
+        outs = ca.substitute(ca.vertcat(*self.outputs.values()), self.S, self.S_explicit)
+        return self._fun("assembly", ca.vertcat(self.S_explicit, alg, outs))
 
     @cached_property
     def tension_function(self) -> ca.Function:
