@@ -11,8 +11,10 @@ from .errors import InfeasibleError, IntegrationError, ParameterError
 from .models import MODELS, get_model
 from .results import EventRecord, Trajectory
 from .simulate import simulate, simulate_many
+from .threshold import threshold
+from .results.threshold import ThresholdResult
 
 __version__ = "0.1.0"
 
 __all__ = ["EventRecord", "InfeasibleError", "IntegrationError", "MODELS", "ParameterError",
-           "Trajectory", "get_model", "simulate", "simulate_many"]
+           "ThresholdResult", "Trajectory", "get_model", "simulate", "simulate_many", "threshold"]

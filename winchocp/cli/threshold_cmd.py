@@ -110,7 +110,7 @@ def to_csv(rows: list[dict]) -> str:
     return buf.getvalue()
 
 
-def plot_sweep(rows: list[dict], case: str, param: str, path: Path) -> Path:
+def plot_sweep(rows: list[dict], case: str, param: str, path: Path, unit: str = "") -> Path:
     """PNG: M* and the static maximum of the gravity torque against the parameter."""
     import matplotlib
 
@@ -124,7 +124,7 @@ def plot_sweep(rows: list[dict], case: str, param: str, path: Path) -> Path:
     ax.plot(xs, [r.get("threshold", math.nan) for r in rows], "o-", ms=3, label="threshold torque M*")
     ax.plot(xs, [r.get("static_max", math.nan) for r in rows], "--", label=r"static max$_x$ $m_s g r$")
     ax.plot(xs, [r.get("static_torque", math.nan) for r in rows], ":", label=r"$m_s(x_0) g r(x_0)$")
-    ax.set_xlabel(param)
+    ax.set_xlabel(f"{param} ({unit})" if unit else param)
     ax.set_ylabel("torque (N m)")
     ax.set_title(f"{case}: threshold torque vs {param}")
     ax.grid(alpha=0.3)
@@ -154,6 +154,7 @@ def run_sweep(args) -> int:
         raise InfeasibleError("M", f"no threshold in reach for any {args.param}: {rows[0]['error']}")
     stem = args.out / f"threshold_sweep_{model.name}_{args.param}"
     csv = write_atomic(stem.with_suffix(".csv"), to_csv(rows))
-    png = plot_sweep(rows, model.name, args.param, stem.with_suffix(".png"))
+    png = plot_sweep(rows, model.name, args.param, stem.with_suffix(".png"),
+                     model.parameter_map[args.param].unit)
     print(f"{len(rows)} thresholds written to {csv} and {png}")
     return 0

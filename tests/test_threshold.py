@@ -1,0 +1,271 @@
+"""Threshold torque: closed forms (ex1, ex2, ex4), finite differences, simulation brackets."""
+from __future__ import annotations
+
+import json
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.special import exp1
+
+from winchocp.cli import main
+from winchocp.errors import InfeasibleError, ParameterError
+from winchocp.models import get_model
+from winchocp.simulate import simulate
+from winchocp.threshold import _Solve, kernel, threshold
+
+G = 9.81
+
+
+def ex4_closed_form(l=20.0, m=20.0, Mb=10.0, r0=0.1, g=G, alpha=0.1, x0=0.0):
+    """Case 4 reduces to (Mb + m) r(t) x'' = M - ms g r(t) (the Coriolis terms of eq. 3.33
+    cancel), linear in x: M* makes the coefficient of the unstable mode exp(sqrt(k) t) vanish,
+    M* = sqrt(k) (l - x0) (Mb + m) / int_0^inf exp(-sqrt(k) s) / r(s) ds, k = rho g/(Mb + m)."""
+    sk = math.sqrt(m / l * g / (Mb + m))
+    c = sk * r0 / alpha
+    return sk * (l - x0) * (Mb + m) * alpha / (math.exp(c) * exp1(c))
+
+
+def central_fd(fun, values: dict, name: str, rel: float = 1e-5) -> float:
+    h = rel * abs(values[name])
+    return (fun({**values, name: values[name] + h}) - fun({**values, name: values[name] - h})) / (2 * h)
+
+
+def assert_sensitivities_match_fd(case, params, res, tol=1e-4):
+    values, _ = get_model(case).resolve(params)
+    physical = {k: values[k] for k in res.sensitivities}
+    opts = {k: v for k, v in params.items() if k not in physical}
+
+    def fun(p):
+        return threshold(case, {**p, **opts}, verify=False).threshold
+
+    for name, s in res.sensitivities.items():
+        fd = central_fd(fun, physical, name)
+        noise = 1e-11 * res.threshold / (1e-5 * abs(physical[name]))  # M* is good to ~1e-12
+        assert abs(s - fd) <= tol * abs(s) + noise, (name, s, fd)
+
+
+# -- cases 1 and 2: static threshold, closed form and analytic derivatives -------------------
+@pytest.mark.parametrize("params", [{}, {"differentiate_inertia": True},
+                                    {"m": 12.0, "r": 0.3, "l": 15.0, "Mb": 4.0, "g": 9.0}])
+def test_ex1_is_exactly_m_g_r(params):
+    values, _ = get_model("ex1").resolve(params)
+    m, r, g = values["m"], values["r"], values["g"]
+    res = threshold("ex1", params)
+    assert res.method == "static" and res.status == "verified"
+    assert res.threshold == pytest.approx(m * g * r, rel=1e-14)
+    expected = {"l": 0.0, "m": g * r, "Mb": 0.0, "r": m * g, "g": m * r}
+    for k, v in expected.items():
+        assert res.sensitivities[k] == pytest.approx(v, rel=1e-12, abs=1e-12)
+    assert res.verified == {"below": "rope_unwound", "above": "fully_wound"}
+
+
+@pytest.mark.parametrize("flux", ["paper", "pickup"])
+@pytest.mark.parametrize("x0", [0.0, 70.0])
+def test_ex2_closed_form(flux, x0):
+    l, m, r, h = 80.0, 80.0, 0.25, 20.0
+    res = threshold("ex2", {"flux": flux, "x0": x0})
+    hang = h if x0 < l - h else l - x0  # hanging length at the start
+    assert res.threshold == pytest.approx(m / l * hang * G * r, rel=1e-13)
+    dl = -m * hang * G * r / l**2 + (m / l * G * r if x0 >= l - h else 0.0)
+    expected = {"l": dl, "m": hang * G * r / l, "Mb": 0.0, "r": m / l * hang * G, "g": m / l * hang * r,
+                "h": m / l * G * r if x0 < l - h else 0.0}
+    for k, v in expected.items():
+        assert res.sensitivities[k] == pytest.approx(v, rel=1e-12, abs=1e-12), k
+    assert res.status == "verified"
+
+
+# -- case 4: late-time characterisation against the closed form ------------------------------
+def test_ex4_paper_data():
+    res = threshold("ex4")
+    assert 40.25 < res.threshold <= 40.254  # the paper's bracket
+    assert res.threshold == pytest.approx(ex4_closed_form(), rel=1e-11)
+    assert res.method == "time-domain" and res.touching["t"] is None
+    assert res.integrations <= 12
+    assert res.verified == {"below": "rope_unwound", "above": "fully_wound"}
+    coarse = threshold("ex4", rtol=1e-10, atol=1e-12, verify=False)
+    fine = threshold("ex4", rtol=1e-12, atol=1e-14, verify=False)
+    assert abs(coarse.threshold / fine.threshold - 1) < 1e-10
+    base = dict(l=20.0, m=20.0, Mb=10.0, r0=0.1, g=G, alpha=0.1)
+    for name, s in res.sensitivities.items():
+        fd = central_fd(lambda p: ex4_closed_form(**p), base, name, rel=1e-6)
+        assert s == pytest.approx(fd, rel=1e-7), name
+
+
+@pytest.mark.parametrize("params", [{"alpha": 1.0, "x0": 5.0}, {"Mb": 200.0, "r0": 0.2}])
+def test_ex4_other_data(params):
+    res = threshold("ex4", params, verify=False)
+    assert res.threshold == pytest.approx(ex4_closed_form(**params), rel=1e-10)
+
+
+def test_ex4_without_radius_growth_is_static_limit():
+    res = threshold("ex4", {"alpha": 0.0}, verify=False)
+    sk = math.sqrt(G / 30.0)
+    assert res.threshold == pytest.approx(20 * G * 0.1, rel=1e-12)
+    # right derivative of the closed form at alpha = 0: M_s / (sqrt(k) r0)
+    assert res.sensitivities["alpha"] == pytest.approx(20 * G * 0.1 / (sk * 0.1), rel=1e-6)
+
+
+def test_ex4_no_finite_time_tangency():
+    """min_t v(t; M) -> 0 only as M -> M*+, at ever later times: not a regular root."""
+    Ms = threshold("ex4", verify=False).threshold
+    mins = []
+    for rel in (1e-4, 1e-6):
+        tr = simulate("ex4", {"M": Ms * (1 + rel)}, method="cvodes", t_end=60)
+        peak = int(np.argmax(tr.v[: len(tr.v) // 3]))
+        j = peak + int(np.argmin(tr.v[peak:]))
+        mins.append((tr.t[j], tr.v[j]))
+    assert mins[1][0] > mins[0][0] + 3 and 0 < mins[1][1] < mins[0][1]
+
+
+# -- case 3: all inertia options, both rope thicknesses, FD sensitivities --------------------
+@pytest.mark.parametrize("inertia", ["paper", "paper-components", "annulus"])
+@pytest.mark.parametrize("gr", [0.02, 0.044])
+def test_ex3_thresholds(inertia, gr):
+    params = {"gr": gr, "inertia": inertia}
+    res = threshold("ex3", params)
+    assert res.method == "x-domain" and res.status == "verified"
+    assert res.verified["above"] == "fully_wound" and res.verified["below"] != "fully_wound"
+    assert res.threshold > 20 * G * 0.25  # above the static torque at the start, m g r0
+    assert res.threshold < res.static_max  # momentum carries the rope over the peak
+    assert res.integrations <= 12
+    assert_sensitivities_match_fd("ex3", params, res)
+
+
+def test_ex3_bending_off_and_static_branch():
+    res = threshold("ex3", {"bending": False, "gr": 0.044})
+    assert res.status == "verified"
+    assert_sensitivities_match_fd("ex3", {"bending": False, "gr": 0.044}, res)
+    thin = threshold("ex3", {"gr": 0.01})  # gravity torque decreasing from the start
+    assert thin.method == "static" and thin.threshold == pytest.approx(20 * G * 0.25, rel=1e-13)
+
+
+def test_ex3_paper_claim_equilibrium_torque():
+    """gr = 0.02: 49.05 N m (= m g r0) is not enough; the threshold is 49.0520776 N m."""
+    res = threshold("ex3", verify=False)
+    assert res.threshold == pytest.approx(49.05207757516, rel=1e-11)
+    tr = simulate("ex3", {"M": 49.051}, method="cvodes", t_end=200)
+    assert tr.status != "fully_wound" and tr.x.max() < 1.0
+
+
+def test_ex3_tolerance_levels_and_warm_start():
+    a = threshold("ex3", {"gr": 0.044}, rtol=1e-10, atol=1e-12, verify=False)
+    b = threshold("ex3", {"gr": 0.044}, rtol=1e-12, atol=1e-14, verify=False)
+    assert abs(a.threshold / b.threshold - 1) < 1e-10
+    near = threshold("ex3", {"gr": 0.045}, verify=False)
+    warm = threshold("ex3", {"gr": 0.045}, verify=False, start=a)
+    assert warm.threshold == pytest.approx(near.threshold, rel=1e-12)
+    assert warm.integrations < near.integrations
+
+
+# -- the derivatives the solver relies on ---------------------------------------------------
+@pytest.mark.parametrize("case", ["ex3", "ex4"])
+def test_variational_sensitivities_match_fd_and_casadi(case):
+    K = kernel(case, {})
+    values, _ = K.model.resolve({})
+    job = _Solve(K, values, math.inf, 1e-12)
+    M, y0, lo, hi = (52.0, [0.4], 0.0, 6.0) if case == "ex3" else (40.0, [0.0, 0.0], 0.0, 15.0)
+    Y, S = job.integrate("full", "end", y0, M, 0, lo, hi)
+    dy, dp = K.dirs["full"]
+    P0 = np.concatenate([job.p(M), [lo, hi]])
+
+    def final(y, P):
+        F = ca.integrator("plain", "cvodes", K.spec, 0.0, 1.0, {"abstol": 1e-13, "reltol": 1e-12})
+        return np.array(F(x0=y, p=P)["xf"]).ravel()
+
+    for c, j in enumerate(dp):  # parameter directions, against central differences
+        h = 1e-4 * (abs(P0[j]) or 1.0)
+        Pp, Pm = P0.copy(), P0.copy()
+        Pp[j] += h
+        Pm[j] -= h
+        fd = (final(y0, Pp) - final(y0, Pm)) / (2 * h)
+        np.testing.assert_allclose(S[len(dy) + c, :, -1], fd, rtol=1e-6, atol=1e-8 * np.abs(fd).max())
+    # CasADi's own integrator derivative of the same system agrees with the variational one
+    ya, Pm_ = ca.MX.sym("y", K.ny), ca.MX.sym("P", K.nP)
+    F = ca.integrator("plain", "cvodes", K.spec, 0.0, 1.0, {"abstol": 1e-13, "reltol": 1e-12})
+    jac = ca.Function("j", [ya, Pm_], [ca.jacobian(F(x0=ya, p=Pm_)["xf"], Pm_)])
+    J = np.array(jac(y0, P0))
+    np.testing.assert_allclose(J[:, dp].T, S[len(dy):, :, -1], rtol=1e-7, atol=1e-9 * np.abs(J).max())
+
+
+# -- errors ----------------------------------------------------------------------------------
+def test_bad_input_and_infeasible():
+    with pytest.raises(ParameterError):
+        threshold("ex3", {"M": 50})
+    with pytest.raises(ParameterError):
+        threshold("ex3", {"v0": 1.0})
+    with pytest.raises(ParameterError):
+        threshold("ex3", {"grr": 0.02})
+    with pytest.raises(InfeasibleError, match="search range"):
+        threshold("ex3", {"gr": 0.044}, max_torque=50.0)
+    with pytest.raises(InfeasibleError):
+        threshold("ex1", max_torque=40.0)
+
+
+# -- CLI -------------------------------------------------------------------------------------
+def test_cli_threshold_json(capsys):
+    assert main(["threshold", "ex4", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("case", "params", "options", "threshold", "sensitivities", "method", "iterations",
+                "integrations", "touching", "verified"):
+        assert key in out
+    assert set(out["sensitivities"]) == {"l", "m", "Mb", "r0", "alpha", "g"}
+    assert set(out["touching"]) == {"t", "x"} and set(out["verified"]) == {"below", "above"}
+    assert 40.25 < out["threshold"] <= 40.254
+
+
+@pytest.mark.parametrize("argv", [["threshold", "ex3", "--set", "M=50"],
+                                  ["threshold", "ex9"],
+                                  ["threshold", "ex3", "--set", "gr=-1"],
+                                  ["sweep", "ex3", "--param", "bending", "--from", "0", "--to", "1", "--num", "2"],
+                                  ["sweep", "ex3", "--param", "gr", "--from", "0.01", "--to", "0.02", "--num", "0"]])
+def test_cli_bad_input_exit_2(argv, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_cli_sweep(tmp_path, capsys):
+    argv = ["sweep", "ex3", "--param", "gr", "--from", "0.015", "--to", "0.05", "--num", "6",
+            "--out", str(tmp_path)]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "6/6" in err
+    lines = (tmp_path / "threshold_sweep_ex3_gr.csv").read_text().splitlines()
+    head = lines[0].split(",")
+    assert len(lines) == 7 and head[:3] == ["gr", "threshold", "static_max"]
+    rows = [dict(zip(head, ln.split(","))) for ln in lines[1:]]
+    assert rows[0]["method"] == "static" and rows[-1]["method"] == "x-domain"
+    assert all(float(r["threshold"]) <= float(r["static_max"]) + 1e-9 for r in rows)
+    assert (tmp_path / "threshold_sweep_ex3_gr.png").stat().st_size > 1000
+
+
+def test_result_serialisation():
+    res = threshold("ex3", {"gr": 0.044}, verify=False)
+    d = json.loads(res.to_json())
+    assert d["threshold"] == res.threshold and isinstance(d["history"], list)
+    assert res.status == "unverified" and "sensitivities" in res.summary()
+
+
+# -- random parameter sets -------------------------------------------------------------------
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=12, deadline=None, derandomize=True)
+@given(l=st.floats(5, 40), m=st.floats(2, 40), Mb=st.floats(1, 50), r0=st.floats(0.05, 0.5),
+       alpha=st.floats(0.02, 0.5))
+def test_ex4_closed_form_random(l, m, Mb, r0, alpha):
+    p = dict(l=l, m=m, Mb=Mb, r0=r0, alpha=alpha)
+    res = threshold("ex4", p, verify=False)
+    assert res.threshold == pytest.approx(ex4_closed_form(**p), rel=1e-10)
+    assert res.integrations <= 12
+
+
+@settings(max_examples=6, deadline=None, derandomize=True)
+@given(gr=st.floats(0.005, 0.08), m=st.floats(5, 40), r0=st.floats(0.1, 0.4),
+       inertia=st.sampled_from(["paper", "paper-components", "annulus"]), bending=st.booleans())
+def test_ex3_random_is_bracketed_by_simulation(gr, m, r0, inertia, bending):
+    res = threshold("ex3", dict(gr=gr, m=m, r0=r0, inertia=inertia, bending=bending))
+    assert res.status == "verified", res.message
+    assert res.threshold >= res.static_torque * (1 - 1e-12)
