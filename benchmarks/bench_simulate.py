@@ -1,0 +1,334 @@
+"""Simulation speed: winchocp (IDAS, CVODES) against scipy solve_ivp (LSODA, Radau).
+
+Run: ``python benchmarks/bench_simulate.py [--quick]`` (needs scipy; not a test).
+
+Side by side in one process, interleaved (A B C D, A B C D, ...), median of the repeats:
+
+1. per case, paper data, rtol = 1e-10, atol = 1e-12 everywhere: ``winchocp.simulate`` with
+   method idas and cvodes (integrators built by a warm-up run first, then reused) against
+   ``solve_ivp`` LSODA and Radau with a hand-written right-hand side (plain Python/numpy,
+   written here from physics.md, not taken from the package) and the same events (the
+   terminal fully_wound / rope_unwound / slack, and the recorded stalled / drum_reversed;
+   case 2 restarts at ground_cleared as the package does).  scipy is given the same output
+   grid (``t_eval``).  Radau gets no Jacobian (finite differences), as a user would write it.
+   Answers are checked: t_final and the final speed of every method agree with the LSODA
+   run to a stated tolerance.
+2. a batch of runs (1,000; 200 with --quick) of case 1 with random torques and rope/drum
+   masses: one ``winchocp.simulate_many`` call against a loop of LSODA runs (and, for
+   information, against a loop of single ``simulate`` calls).
+3. per-run cost against the number of output points: ``n_points`` 100, 400, 1600.
+
+The result is the time ratio (scipy time / winchocp time; > 1 means winchocp is faster).
+Absolute times are shown for information only.  Integrator statistics: steps and right-hand
+side evaluations from ``Trajectory.stats`` (single runs; a mapped batch call reports none),
+``nfev``/``njev``/``nlu`` for scipy.  Targets (issue 2): >= 3x LSODA per run, >= 5x for the
+batch, a per-run cost flat in n_points.  The table goes to stdout and, atomically, to
+``benchmarks/results/bench_simulate.txt``.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+import casadi  # noqa: E402
+import scipy  # noqa: E402
+
+import winchocp  # noqa: E402
+from winchocp import get_model, simulate, simulate_many  # noqa: E402
+from winchocp.fileio import write_atomic  # noqa: E402
+
+RTOL, ATOL = 1e-10, 1e-12
+PI = math.pi
+#: reference answer (not timed): DOP853 at rtol 1e-13, atol 1e-15 on the same right-hand side
+REF_RTOL, REF_ATOL = 1e-13, 1e-15
+#: agreement required between every method and the reference (t_final in s; v_final: 10x that,
+#: in m/s).  Case 4
+#: at M = 40.254 sits just above its threshold torque (40.25 does not wind): the global error
+#: is amplified by orders of magnitude (plain SUNDIALS IDAS at rtol 1e-10 is off by ~4e-5 s).
+TOLERANCE = {"ex1": 1e-6, "ex2": 1e-6, "ex3": 1e-6, "ex4": 2e-4}
+
+
+# -- hand-written right-hand sides (physics.md) -----------------------------------------------
+def make_problem(case: str, p: dict, options: dict | None = None):
+    """(phases, y0): each phase is (rhs, events, acc) for solve_ivp; events as in the package."""
+    options = options or {}
+    l, m, Mb, g, M = p["l"], p["m"], p["Mb"], p["g"], p["M"]
+    rho = m / l
+    phases = []
+
+    def ev(fun, direction, terminal, name):
+        fun.direction, fun.terminal, fun.__name__ = direction, terminal, name
+        return fun
+
+    def common(acc, f=lambda t, y: 0.0):
+        return [
+            ev(lambda t, y: y[0] - l, +1, True, "fully_wound"),
+            ev(lambda t, y: y[0], -1, True, "rope_unwound"),
+            ev(lambda t, y: y[1], -1, False, "stalled"),
+            ev(lambda t, y: acc(t, y) + g + f(t, y), -1, True, "slack"),
+        ]
+
+    if case == "ex1":
+        r = p["r"]
+        c = 1.0 / ((m + Mb / 2) * r)
+
+        def acc(t, y):
+            return (M - r * (m - rho * y[0]) * g) * c
+        phases.append((acc, common(acc)))
+    elif case == "ex2":
+        r, h = p["r"], p["h"]
+        flux_paper = options.get("flux", "paper") == "paper"
+
+        def flux(v):
+            return v * abs(v) if flux_paper else max(v, 0.0) ** 2
+
+        def acc0(t, y):  # rope end on the ground: hanging length h, momentum flux rho v^2
+            x, v = y
+            return (M - r * rho * h * g - r * rho * flux(v)) / ((Mb / 2 + rho * x + rho * h) * r)
+
+        def acc1(t, y):  # ground cleared: case 1
+            return (M - r * (m - rho * y[0]) * g) / ((m + Mb / 2) * r)
+        ev0 = common(acc0, lambda t, y: flux(y[1]) / h)
+        ev0.append(ev(lambda t, y: y[0] - (l - h), +1, True, "ground_cleared"))
+        phases += [(acc0, ev0), (acc1, common(acc1))]
+    elif case == "ex3":  # bending = true, inertia = paper (the package's defaults)
+        r0, gr = p["r0"], p["gr"]
+
+        def acc(t, y):
+            x, v = y
+            ms, mb = m - rho * x, rho * x
+            r = math.sqrt(gr * x / PI + r0 * r0)
+            r_x = gr / (2 * PI * r)
+            r_xx = -gr * gr / (4 * PI * PI * r ** 3)
+            J = (Mb * r * r + mb * (r * r - r0 * r0)) / 2
+            arm = ms * (l - x) / 2
+            return (M - r * ms * g - arm * r_xx * v * v) / (J / r + arm * r_x + r * ms)
+        phases.append((acc, common(acc)))
+    elif case == "ex4":  # the Coriolis terms of eq. 3.33 cancel: (Mb + m) r a = M - ms g r
+        r0, alpha = p["r0"], p["alpha"]
+
+        def acc(t, y):
+            r = r0 + alpha * t
+            return (M - r * (m - rho * y[0]) * g) / ((Mb + m) * r)
+        events = common(acc)
+        events.append(ev(lambda t, y: (y[1] * (r0 + alpha * t) - y[0] * alpha) / (r0 + alpha * t) ** 2,
+                         -1, False, "drum_reversed"))
+        phases.append((acc, events))
+    else:
+        raise ValueError(case)
+    out = []
+    for acc, events in phases:
+        def rhs(t, y, acc=acc):
+            return np.array([y[1], acc(t, y)])
+        out.append((rhs, events))
+    return out, np.array([p["x0"], p["v0"]])
+
+
+def scipy_run(phases, y0, t_end, method, n_points=400, rtol=RTOL, atol=ATOL):
+    """Integrate the phases in turn; returns (t_final, y_final, events, nfev, njev, nlu, status)."""
+    t0, y, events = 0.0, np.asarray(y0, float), []
+    nfev = njev = nlu = 0
+    for k, (rhs, evs) in enumerate(phases):
+        grid = np.linspace(0.0, t_end, n_points + 1)
+        sol = solve_ivp(rhs, (t0, t_end), y, method=method, rtol=rtol, atol=atol, events=evs,
+                        t_eval=grid[grid > t0])
+        nfev, njev, nlu = nfev + sol.nfev, njev + sol.njev, nlu + sol.nlu
+        if sol.status < 0:
+            raise RuntimeError(f"{method}: {sol.message}")
+        fired = sorted((float(te[0]), e.__name__, ye[0]) for e, te, ye in zip(evs, sol.t_events, sol.y_events)
+                       if te.size and e.terminal)
+        for e, te, ye in zip(evs, sol.t_events, sol.y_events):
+            events += [(e.__name__, float(t)) for t in te if not e.terminal]
+        if not fired:
+            return t_end, sol.y[:, -1], events, nfev, njev, nlu, "t_end"
+        t_ev, name, y = fired[0]
+        events.append((name, t_ev))
+        if name != "ground_cleared" or k + 1 == len(phases):
+            return t_ev, y, events, nfev, njev, nlu, name
+        t0 = t_ev
+    raise AssertionError("unreachable")
+
+
+# -- timing helpers -----------------------------------------------------------------------------
+def interleaved(contenders: dict, repeats: int) -> dict:
+    """Median wall time of each callable, timed A B C, A B C, ... ."""
+    times = {k: [] for k in contenders}
+    for _ in range(repeats):
+        for name, fun in contenders.items():
+            t0 = time.perf_counter()
+            fun()
+            times[name].append(time.perf_counter() - t0)
+    return {k: statistics.median(v) for k, v in times.items()}
+
+
+def fmt_ms(seconds: float) -> str:
+    return f"{1e3 * seconds:9.3f}"
+
+
+# -- the benchmark ------------------------------------------------------------------------------
+def bench_cases(lines, repeats):
+    lines.append(f"1. single runs, paper data, rtol = {RTOL:g}, atol = {ATOL:g}; ratio = scipy time / "
+                 f"winchocp time (median of {repeats}, interleaved)")
+    lines.append(f"|dt|, |dv|: t_final and final v against the reference (DOP853, rtol {REF_RTOL:g}, "
+                 f"atol {REF_ATOL:g}, not timed)")
+    lines.append(f"{'case':4} {'method':7} {'status':12} {'t_final/s':>16} {'|dt|/s':>9} {'|dv|':>9} "
+                 f"{'steps':>6} {'rhs':>7} {'jac/lu':>7} {'ms/run':>9}  (ms: information only)")
+    summary = []
+    for case in ("ex1", "ex2", "ex3", "ex4"):
+        model = get_model(case)
+        values, options = model.resolve({})
+        phases, y0 = make_problem(case, values, options)
+        t_end = model.t_end
+        ours = {m: simulate(case, method=m, rtol=RTOL, atol=ATOL) for m in ("idas", "cvodes")}  # warm-up
+        theirs = {m: scipy_run(phases, y0, t_end, m) for m in ("LSODA", "Radau")}
+        ref = scipy_run(phases, y0, t_end, "DOP853", rtol=REF_RTOL, atol=REF_ATOL)
+        ref_t, ref_y = ref[0], ref[1]
+        contenders = {
+            "idas": lambda c=case: simulate(c, method="idas", rtol=RTOL, atol=ATOL),
+            "cvodes": lambda c=case: simulate(c, method="cvodes", rtol=RTOL, atol=ATOL),
+            "LSODA": lambda: scipy_run(phases, y0, t_end, "LSODA"),
+            "Radau": lambda: scipy_run(phases, y0, t_end, "Radau"),
+        }
+        med = interleaved(contenders, repeats)
+        tol = TOLERANCE[case]
+        ok_all = True
+        for name in ("idas", "cvodes"):
+            tr = ours[name]
+            dt, dv = abs(tr.t_final - ref_t), abs(tr.final["v"] - ref_y[1])
+            ok = tr.status == ref[6] and dt <= tol and dv <= tol * 10
+            ok_all &= ok
+            lines.append(f"{case:4} {name:7} {tr.status:12} {tr.t_final:16.10f} {dt:9.1e} {dv:9.1e} "
+                         f"{tr.stats.steps:6d} {tr.stats.rhs_evals:7d} {tr.stats.jac_evals:7d} "
+                         f"{fmt_ms(med[name])}  {'ok' if ok else 'DISAGREES'}")
+        for name in ("LSODA", "Radau"):
+            t_f, y_f, evs, nfev, njev, nlu, status = theirs[name]
+            dt, dv = abs(t_f - ref_t), abs(y_f[1] - ref_y[1])
+            ok = status == ref[6] and dt <= tol and dv <= tol * 10
+            ok_all &= ok
+            lines.append(f"{case:4} {name:7} {status:12} {t_f:16.10f} {dt:9.1e} {dv:9.1e} {'-':>6} "
+                         f"{nfev:7d} {f'{njev}/{nlu}':>7} {fmt_ms(med[name])}  {'ok' if ok else 'DISAGREES'}")
+        # the recorded events agree too
+        ev_ours = [(e.name, e.t) for e in ours["cvodes"].events]
+        ev_ref = ref[2]
+        names_ok = sorted(n for n, _ in ev_ours) == sorted(n for n, _ in ev_ref)
+        dt_ev = max((abs(a[1] - b[1]) for a, b in zip(sorted(ev_ours), sorted(ev_ref))), default=0.0)
+        lines.append(f"     events {', '.join(n for n, _ in ev_ours)}: names {'agree' if names_ok else 'DIFFER'}"
+                     f", max |dt| vs reference {dt_ev:.1e} s; agreement tolerance {tol:g} s "
+                     f"(v: {10 * tol:g} m/s)")
+        summary.append((case, med, ok_all and names_ok))
+        lines.append("")
+    lines.append(f"{'case':4} {'LSODA/idas':>11} {'LSODA/cvodes':>13} {'Radau/idas':>11} "
+                 f"{'Radau/cvodes':>13} {'idas/cvodes':>12}  answers")
+    for case, med, ok in summary:
+        lines.append(f"{case:4} {med['LSODA'] / med['idas']:11.2f} {med['LSODA'] / med['cvodes']:13.2f} "
+                     f"{med['Radau'] / med['idas']:11.2f} {med['Radau'] / med['cvodes']:13.2f} "
+                     f"{med['idas'] / med['cvodes']:12.2f}  {'agree' if ok else 'DISAGREE'}")
+    worst = {m: min(med["LSODA"] / med[m] for _, med, _ in summary) for m in ("idas", "cvodes")}
+    lines.append("target >= 3x LSODA per run (smallest ratio over the cases): " + ", ".join(
+        f"{m} {r:.2f} {'met' if r >= 3 else 'NOT met'}" for m, r in worst.items()))
+    lines.append("")
+
+
+def bench_batch(lines, n_runs, repeats):
+    rng = np.random.default_rng(2024)
+    model = get_model("ex1")
+    base, _ = model.resolve({})
+    m = rng.uniform(15.0, 25.0, n_runs)
+    Mb = rng.uniform(5.0, 15.0, n_runs)
+    M = m * base["g"] * base["r"] * rng.uniform(1.02, 1.5, n_runs)  # all above the threshold m g r
+    sets = [{"M": float(a), "m": float(b), "Mb": float(c)} for a, b, c in zip(M, m, Mb)]
+    problems = [make_problem("ex1", {**base, **s}) for s in sets]
+
+    results = {}
+
+    def ours(method):
+        results[method] = simulate_many("ex1", sets, method=method, rtol=RTOL, atol=ATOL)
+
+    def lsoda():
+        results["LSODA"] = [scipy_run(ph, y0, model.t_end, "LSODA") for ph, y0 in problems]
+
+    def one_by_one():
+        results["cvodes, one by one"] = [simulate("ex1", s, method="cvodes", rtol=RTOL, atol=ATOL)
+                                         for s in sets]
+
+    simulate_many("ex1", sets[:8], method="idas", rtol=RTOL, atol=ATOL)  # warm-up
+    simulate_many("ex1", sets[:8], method="cvodes", rtol=RTOL, atol=ATOL)
+    med = interleaved({"idas": lambda: ours("idas"), "cvodes": lambda: ours("cvodes"), "LSODA": lsoda,
+                       "cvodes, one by one": one_by_one}, repeats)
+    ref_t = np.array([r[0] for r in results["LSODA"]])
+    ref_status = [r[6] for r in results["LSODA"]]
+    lines.append(f"2. batch: {n_runs} runs of ex1, random M, m, Mb (all winding), simulate_many vs a loop "
+                 f"of solve_ivp LSODA (median of {repeats}, interleaved)")
+    lines.append(f"{'method':18} {'ms/run':>9} {'LSODA/ours':>11} {'max|dt_final|/s':>16} {'status agree':>13} "
+                 f"{'mean rhs/run':>13}")
+    nfev = np.mean([r[3] for r in results["LSODA"]])
+    ratios = {}
+    for name in ("idas", "cvodes", "cvodes, one by one"):
+        trs = results[name]
+        dt = float(np.max(np.abs(np.array([t.t_final for t in trs]) - ref_t)))
+        agree = sum(t.status == s for t, s in zip(trs, ref_status))
+        ratios[name] = med["LSODA"] / med[name]
+        lines.append(f"{name:18} {fmt_ms(med[name] / n_runs)} {ratios[name]:11.2f} {dt:16.1e} "
+                     f"{agree:>6d}/{n_runs:<6d} {'n/a':>13}")
+    lines.append(f"{'LSODA':18} {fmt_ms(med['LSODA'] / n_runs)} {1.0:11.2f} {0.0:16.1e} {'-':>13} {nfev:13.0f}")
+    lines.append(f"simulate_many vs simulate one by one (cvodes): {med['cvodes, one by one'] / med['cvodes']:.2f}x")
+    lines.append("target >= 5x LSODA for the batch: " + ", ".join(
+        f"{m} {ratios[m]:.2f} {'met' if ratios[m] >= 5 else 'NOT met'}" for m in ("idas", "cvodes")))
+    lines.append("")
+
+
+def bench_points(lines, repeats):
+    lines.append(f"3. per-run cost vs output points (simulate, n_points per t_end; median of {repeats}, "
+                 "interleaved); ratio = time(n) / time(100)")
+    lines.append(f"{'case':4} {'method':7} {'points@100':>10} {'points@1600':>11} {'400/100':>8} "
+                 f"{'1600/100':>9} {'steps@100':>9} {'steps@1600':>10}")
+    worst = 0.0
+    for case in ("ex1", "ex2", "ex3", "ex4"):
+        for method in ("idas", "cvodes"):
+            runs = {n: simulate(case, method=method, rtol=RTOL, atol=ATOL, n_points=n) for n in (100, 400, 1600)}
+            med = interleaved({n: (lambda n=n: simulate(case, method=method, rtol=RTOL, atol=ATOL, n_points=n))
+                               for n in (100, 400, 1600)}, repeats)
+            worst = max(worst, med[1600] / med[100])
+            lines.append(f"{case:4} {method:7} {runs[100].t.size:10d} {runs[1600].t.size:11d} "
+                         f"{med[400] / med[100]:8.2f} {med[1600] / med[100]:9.2f} "
+                         f"{runs[100].stats.steps:9d} {runs[1600].stats.steps:10d}")
+    lines.append(f"largest time(1600)/time(100): {worst:.2f} (1.0 = flat; the grid is output only)")
+    lines.append("")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer repeats, 200 batch runs")
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "bench_simulate.txt")
+    args = ap.parse_args(argv)
+    repeats = 5 if args.quick else 15
+    lines = [f"winchocp {winchocp.__version__} simulate benchmark{' (--quick)' if args.quick else ''}: "
+             f"python {platform.python_version()}, casadi {casadi.__version__}, scipy {scipy.__version__}, "
+             f"numpy {np.__version__}, {os.cpu_count()} cores, {platform.machine()}",
+             ""]
+    t0 = time.perf_counter()
+    bench_cases(lines, repeats)
+    bench_batch(lines, 200 if args.quick else 1000, 1 if args.quick else 3)
+    bench_points(lines, repeats)
+    lines.append(f"(benchmark wall time {time.perf_counter() - t0:.0f} s)")
+    text = "\n".join(lines) + "\n"
+    sys.stdout.write(text)
+    write_atomic(args.out, text)
+    print(f"written to {args.out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

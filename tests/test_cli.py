@@ -1,0 +1,388 @@
+"""The command line: JSON schema, --set, --out, --plot, cases, bad input, atomic writes, reproduce.
+
+Most runs call ``winchocp.cli.main`` in-process (capsys); two go through ``python -m winchocp``
+in a subprocess to check the real entry point, exit codes and the absence of tracebacks.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import winchocp
+from winchocp import fileio, get_model, simulate
+from winchocp.cli import main, parse_sets
+from winchocp.results.trajectory import CSV_COLUMNS
+
+ROOT = Path(__file__).resolve().parent.parent
+CASES_DIR = ROOT / "cases"
+REPORT_FIELDS = {"case", "params", "options", "method", "status", "message", "t_final", "final",
+                 "events", "max_alg_residual", "energy_balance_error"}
+
+
+def run(capsys, *argv):
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def run_subprocess(*argv):
+    return subprocess.run([sys.executable, "-m", "winchocp", *map(str, argv)], capture_output=True,
+                          text=True, cwd=ROOT, timeout=120,
+                          env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "MPLBACKEND": "Agg"})
+
+
+def strict_json(text):
+    def no_constant(c):
+        raise ValueError(f"non-standard JSON constant {c}")
+    return json.loads(text, parse_constant=no_constant)
+
+
+# -- simulate --json ------------------------------------------------------------------------
+@pytest.mark.parametrize("case, method", [("ex1", "idas"), ("ex2", "cvodes"), ("ex3", "idas"),
+                                          ("ex4", "cvodes")])
+def test_simulate_json_schema(capsys, case, method):
+    rc, out, err = run(capsys, "simulate", case, "--method", method, "--json")
+    assert rc == 0, err
+    rep = strict_json(out)  # the whole of stdout is one JSON object
+    assert isinstance(rep, dict) and REPORT_FIELDS <= set(rep)
+    model = get_model(case)
+    values, options = model.resolve({})
+    assert rep["case"] == case and rep["method"] == method
+    assert rep["params"] == values  # every value used, not only the ones set
+    assert rep["options"] == options
+    assert rep["status"] == "fully_wound" and isinstance(rep["message"], str) and rep["message"]
+    assert set(rep["final"]) == {"x", "v", "S", "omega", "r"}
+    assert all(isinstance(v, float) for v in rep["final"].values())
+    assert rep["final"]["x"] == pytest.approx(values["l"], abs=1e-8)
+    assert isinstance(rep["events"], list) and rep["events"]
+    for ev in rep["events"]:
+        assert set(ev) == {"name", "t", "x", "v"}
+        assert isinstance(ev["name"], str) and all(isinstance(ev[k], float) for k in "txv")
+    assert rep["events"][-1]["name"] == "fully_wound"
+    assert rep["events"][-1]["t"] == rep["t_final"]
+    assert 0 <= rep["max_alg_residual"] < 1e-8
+    if case == "ex1":
+        assert isinstance(rep["energy_balance_error"], float) and rep["energy_balance_error"] < 1e-3
+    else:
+        assert rep["energy_balance_error"] is None
+    # the CLI reports what the API computes
+    tr = simulate(case, method=method)
+    assert rep["t_final"] == tr.t_final and rep["final"] == tr.final
+
+
+def test_simulate_human_summary(capsys):
+    rc, out, err = run(capsys, "simulate", "circumferential")
+    assert rc == 0 and err == ""
+    assert "ex1" in out and "fully_wound" in out and "energy balance" in out
+    with pytest.raises(json.JSONDecodeError):
+        json.loads(out)
+
+
+def test_simulate_options(capsys):
+    rc, out, _ = run(capsys, "simulate", "ex1", "--t-end", "3", "--rtol", "1e-8", "--atol", "1e-10",
+                     "--json")
+    rep = json.loads(out)
+    assert rc == 0 and rep["status"] == "t_end" and rep["t_final"] == pytest.approx(3.0, abs=1e-12)
+
+
+# -- --set -------------------------------------------------------------------------------------
+def test_parse_sets_types():
+    got = parse_sets(["M=50", "bending=false", "inertia=annulus", "x0=1e-3", "v0=-2",
+                      "differentiate_inertia=TRUE", " flux = pickup ", "gr=2e-2"])
+    assert got == {"M": 50.0, "bending": False, "inertia": "annulus", "x0": 0.001, "v0": -2.0,
+                   "differentiate_inertia": True, "flux": "pickup", "gr": 0.02}
+    assert type(got["M"]) is float and got["bending"] is False and got["differentiate_inertia"] is True
+
+
+def test_set_reaches_the_simulation(capsys):
+    rc, out, err = run(capsys, "simulate", "ex3", "--set", "M=52", "--set", "bending=false",
+                       "--set", "inertia=annulus", "--set", "gr=0.03", "--json")
+    assert rc == 0, err
+    rep = json.loads(out)
+    assert rep["params"]["M"] == 52.0 and rep["params"]["gr"] == 0.03
+    assert rep["options"] == {"bending": False, "inertia": "annulus"}
+    tr = simulate("ex3", {"M": 52, "bending": False, "inertia": "annulus", "gr": 0.03})
+    assert rep["t_final"] == tr.t_final
+
+    rc, out, _ = run(capsys, "simulate", "ex1", "--set", "differentiate_inertia=true", "--json")
+    rep = json.loads(out)
+    assert rc == 0 and rep["options"] == {"differentiate_inertia": True}
+    assert rep["energy_balance_error"] > 1.0  # the mistaken equation breaks the energy balance
+
+
+# -- bad input ------------------------------------------------------------------------------------
+BAD = [
+    (["ex1", "--set", "l=0"], "l"), (["ex1", "--set", "m=-3"], "m"), (["ex1", "--set", "Mb=0"], "Mb"),
+    (["ex2", "--set", "r=0"], "r"), (["ex3", "--set", "r0=-0.1"], "r0"), (["ex3", "--set", "gr=0"], "gr"),
+    (["ex2", "--set", "h=0"], "h"), (["ex2", "--set", "h=80"], "h"), (["ex2", "--set", "x0=81"], "x0"),
+    (["ex1", "--set", "x0=-1"], "x0"), (["ex1", "--set", "M=nan"], "M"), (["ex1", "--set", "M=inf"], "M"),
+    (["ex1", "--set", "r=1e400"], "r"), (["ex4", "--set", "alpha=-inf"], "alpha"),
+    (["ex1", "--set", "M=fifty"], "M"), (["ex1", "--set", "M=true"], "M"),
+    (["ex3", "--set", "inertia=anulus"], "inertia"), (["ex2", "--set", "flux=none"], "flux"),
+    (["ex1", "--set", "differentiate_inertia=maybe"], "differentiate_inertia"),
+    (["ex3", "--set", "bendng=false"], "bendng"), (["ex5"], "ex5"), (["radail"], "radail"),
+    (["ex1", "--t-end", "0"], "t_end"), (["ex1", "--t-end", "-2"], "t_end"),
+    (["ex1", "--rtol", "1"], "rtol"), (["ex1", "--rtol", "0"], "rtol"), (["ex1", "--atol", "2"], "atol"),
+    (["ex1", "--atol", "-1e-9"], "atol"), (["ex1", "--method", "rk45"], "method"),
+    (["ex1", "--set", "M"], "--set"), (["ex1", "--set", "=5"], "--set"),
+    (["ex1", "--t-end", "soon"], "--t-end"),
+]
+
+
+@pytest.mark.parametrize("argv, name", BAD, ids=[" ".join(a) for a, _ in BAD])
+def test_bad_input_one_line_exit_2(capsys, argv, name):
+    try:
+        rc = main(["simulate", *argv])
+    except SystemExit as exc:  # argparse errors exit through the parser
+        rc = exc.code
+    out, err = capsys.readouterr()
+    assert rc == 2
+    assert out == ""
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert name in lines[0] and "Traceback" not in err
+
+
+def test_bad_input_suggests_the_closest_name(capsys):
+    _, _, err = run(capsys, "simulate", "ex3", "--set", "bendng=false")
+    assert "did you mean 'bending'" in err
+    _, _, err = run(capsys, "simulate", "regulatd")
+    assert "did you mean 'regulated'" in err
+
+
+def test_unwritable_out_folder_is_exit_2(capsys, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    rc, out, err = run(capsys, "simulate", "ex1", "--t-end", "1", "--out", blocker / "sub")
+    assert rc == 2 and len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_integration_failure_is_one_line_not_a_traceback(capsys):
+    """A SUNDIALS failure must end as 'integration failed' (exit 1, one line).  Today IDAS at
+    rtol=1e-12, atol=1e-14 on ex4 fails inside the event location and the raw RuntimeError
+    escapes main() (a traceback for the user)."""
+    rc, out, err = run(capsys, "simulate", "ex4", "--rtol", "1e-12", "--atol", "1e-14", "--json")
+    assert rc in (0, 1)
+    if rc == 1:
+        assert len(err.splitlines()) == 1 and "integration failed" in err and "t =" in err
+
+
+# -- real entry point ------------------------------------------------------------------------
+def test_subprocess_json_and_bad_input():
+    ok = run_subprocess("simulate", "ex1", "--json")
+    assert ok.returncode == 0, ok.stderr
+    rep = strict_json(ok.stdout)
+    assert REPORT_FIELDS <= set(rep) and rep["status"] == "fully_wound"
+    assert ok.stderr == ""
+    bad = run_subprocess("simulate", "ex2", "--set", "h=90")
+    assert bad.returncode == 2 and bad.stdout == ""
+    assert len(bad.stderr.splitlines()) == 1 and bad.stderr.startswith("winchocp: error: h:")
+    assert "Traceback" not in bad.stderr
+
+
+# -- --out and --plot -------------------------------------------------------------------------------
+def test_out_writes_csv_and_json(capsys, tmp_path):
+    out_dir = tmp_path / "new" / "run"
+    rc, out, err = run(capsys, "simulate", "ex2", "--out", out_dir, "--json")
+    assert rc == 0, err
+    rep = json.loads(out)
+    files = sorted(p.name for p in out_dir.iterdir())
+    assert files == ["ex2_simulation.json", "ex2_trajectory.csv"]  # no temp files left
+    assert json.loads((out_dir / "ex2_simulation.json").read_text()) == rep
+
+    text = (out_dir / "ex2_trajectory.csv").read_text()
+    header = text.splitlines()[0].split(",")
+    assert tuple(header[:len(CSV_COLUMNS)]) == CSV_COLUMNS
+    assert header[:9] == ["t", "x", "v", "S", "omega", "r", "ms", "mb", "a"]
+    assert len(header) == len(set(header))
+    data = np.loadtxt(out_dir / "ex2_trajectory.csv", delimiter=",", skiprows=1, ndmin=2)
+    assert data.shape[1] == len(header) and np.all(np.isfinite(data))
+    tr = simulate("ex2")
+    assert data.shape[0] == tr.t.size
+    for k, name in enumerate(("t", "x", "v", "S", "omega", "r", "ms", "mb", "a")):
+        np.testing.assert_allclose(data[:, k], getattr(tr, name), rtol=1e-10, atol=1e-9, err_msg=name)
+    col = dict(zip(header, data.T))
+    assert np.all(np.diff(col["t"]) > 0) and col["x"][-1] == pytest.approx(80.0, abs=1e-8)
+    assert set(np.unique(col["mode"])) == {0.0, 1.0}  # ground, then hanging
+    assert col["t"][-1] == pytest.approx(rep["t_final"], rel=1e-11)
+
+
+def test_plot_writes_png(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # without --out the plot goes to the current folder
+    rc, out, err = run(capsys, "simulate", "ex4", "--plot", "--json")
+    assert rc == 0, err
+    json.loads(out)  # --json keeps stdout pure JSON even with --plot
+    png = tmp_path / "ex4_trajectory.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ex4_trajectory.png"]
+
+
+# -- cases -------------------------------------------------------------------------------------------
+def test_cases_lists_every_case_and_parameter(capsys):
+    rc, out, err = run(capsys, "cases")
+    assert rc == 0 and err == ""
+    blocks = out.split("\n\n")
+    for model in winchocp.MODELS.values():
+        block = next(b for b in blocks if b.startswith(model.name))
+        for alias in model.aliases:
+            assert alias in block.splitlines()[0]
+        assert f"t_end = {model.t_end:g} s" in block
+        lines = block.splitlines()
+        for p in model.parameters:
+            line = next(ln for ln in lines if ln.split()[:1] == [p.name])
+            assert p.unit in line and f"{p.default:g}" in line, line
+        for o in model.options:
+            assert any(f"option {o.name}" in ln for ln in lines)
+        for e in model.events:
+            assert e.name in block
+
+
+def test_cases_json(capsys):
+    rc, out, _ = run(capsys, "cases", "--json")
+    listing = strict_json(out)
+    assert rc == 0 and [c["case"] for c in listing] == ["ex1", "ex2", "ex3", "ex4"]
+    for c in listing:
+        model = get_model(c["case"])
+        assert [p["name"] for p in c["parameters"]] == [p.name for p in model.parameters]
+        for p in c["parameters"]:
+            assert {"unit", "default", "range", "description"} <= set(p)
+            assert p["default"] == model.parameter_map[p["name"]].default
+        assert {o["name"] for o in c["options"]} == set(model.option_map)
+
+
+# -- atomic writes ------------------------------------------------------------------------------------
+def test_write_atomic_creates_and_replaces(tmp_path):
+    target = tmp_path / "a" / "b" / "out.txt"
+    assert fileio.write_atomic(target, "first\n") == target
+    assert target.read_text() == "first\n"
+    fileio.write_atomic(target, "second\n")
+    assert target.read_text() == "second\n"
+    fileio.write_atomic(target, b"\x00\x01bytes")
+    assert target.read_bytes() == b"\x00\x01bytes"
+    assert os.listdir(target.parent) == ["out.txt"]
+
+
+@pytest.mark.parametrize("where", ["replace", "fsync", "write"])
+def test_write_atomic_failure_keeps_old_file(tmp_path, monkeypatch, where):
+    target = tmp_path / "out.json"
+    target.write_text("old content")
+
+    def boom(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    if where == "replace":
+        monkeypatch.setattr(fileio.os, "replace", boom)
+    elif where == "fsync":
+        monkeypatch.setattr(fileio.os, "fsync", boom)
+    else:  # half the data reaches the temp file, then the write fails
+        real_fdopen = os.fdopen
+
+        class HalfWriter:
+            def __init__(self, fh):
+                self.fh = fh
+
+            def __enter__(self):
+                return self
+
+            def __exit__(self, *exc):
+                self.fh.close()
+                return False
+
+            def write(self, data):
+                self.fh.write(data[:len(data) // 2])
+                self.fh.flush()
+                boom()
+
+            def __getattr__(self, name):
+                return getattr(self.fh, name)
+
+        monkeypatch.setattr(fileio.os, "fdopen", lambda fd, mode: HalfWriter(real_fdopen(fd, mode)))
+    with pytest.raises(OSError):
+        fileio.write_atomic(target, "new content that is long enough to be cut in half")
+    assert target.read_text() == "old content"
+    assert os.listdir(tmp_path) == ["out.json"]  # the temp file was removed
+
+
+def test_write_atomic_interrupt_keeps_old_file(tmp_path, monkeypatch):
+    target = tmp_path / "out.txt"
+    target.write_text("old")
+
+    def interrupted(*args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(fileio.os, "replace", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        fileio.write_atomic(target, "new")
+    assert target.read_text() == "old" and os.listdir(tmp_path) == ["out.txt"]
+
+
+def test_write_atomic_file_mode_like_plain_open(tmp_path):
+    """Outputs (CSV, JSON, PNG) must get the permissions a plain open() would give (0666 &
+    ~umask).  write_atomic uses tempfile.mkstemp, whose file is 0600, and renames it: every
+    output becomes unreadable to group and others, and replacing a 0644 file makes it 0600."""
+    umask = os.umask(0o022)
+    os.umask(umask)
+    expected = 0o666 & ~umask
+    plain = tmp_path / "plain.txt"
+    plain.write_text("x")
+    assert plain.stat().st_mode & 0o777 == expected
+    new = fileio.write_atomic(tmp_path / "new.txt", "x")
+    assert new.stat().st_mode & 0o777 == expected
+    fileio.write_atomic(plain, "y")
+    assert plain.stat().st_mode & 0o777 == expected
+
+
+# -- reproduce -----------------------------------------------------------------------------------------
+def test_reproduce_only_fig03(capsys, tmp_path):
+    out_dir = tmp_path / "figs"
+    rc, out, err = run(capsys, "reproduce", "--out", out_dir, "--cases", CASES_DIR, "--only", "fig03")
+    assert rc == 0, err
+    names = sorted(p.name for p in out_dir.iterdir())
+    assert names == ["fig03.png", "key_numbers.json", "key_numbers.txt"]
+    assert (out_dir / "fig03.png").read_bytes()[:4] == b"\x89PNG"
+    assert out.rstrip("\n") == (out_dir / "key_numbers.txt").read_text().rstrip("\n")  # printed too
+    numbers = strict_json((out_dir / "key_numbers.json").read_text())
+    rows = numbers["simulations"]
+    assert [r["figure"] for r in rows] == ["3", "3"] and {r["case"] for r in rows} == {"ex1"}
+    assert all(r["status"] == "fully_wound" for r in rows)
+    correct = simulate("ex1", {"M": 49.25}, t_end=12.0)
+    mistaken = simulate("ex1", {"M": 49.25, "differentiate_inertia": True}, t_end=12.0)
+    assert sorted(r["t_final"] for r in rows) == pytest.approx(
+        sorted([correct.t_final, mistaken.t_final]), rel=1e-12)
+    assert mistaken.t_final > correct.t_final  # the drag of dJ/dt slows the winding
+    assert "fully_wound" in out and f"{correct.t_final:.6g}" in out
+
+
+def test_reproduce_malformed_case_file(capsys, tmp_path):
+    folder = tmp_path / "cases"
+    folder.mkdir()
+    (folder / "good.toml").write_text((CASES_DIR / "fig03.toml").read_text())
+    (folder / "broken.toml").write_text('figure = "3"\ntitle = [unclosed\n')
+    rc, out, err = run(capsys, "reproduce", "--out", tmp_path / "o", "--cases", folder)
+    assert rc == 2 and out == ""
+    lines = err.splitlines()
+    assert len(lines) == 1 and "broken.toml" in lines[0] and "TOML" in lines[0]
+    assert not (tmp_path / "o").exists()  # nothing written before the input was checked
+
+
+@pytest.mark.parametrize("text, word", [
+    ('figure = "3"\ntitle = "t"\ncase = "ex1"\ncolour = "red"\n[[runs]]\nparams = {}\n', "colour"),
+    ('figure = "3"\ntitle = "t"\n[[runs]]\nparams = {}\n', "case"),
+])
+def test_reproduce_invalid_case_file_names_file(capsys, tmp_path, text, word):
+    folder = tmp_path / "cases"
+    folder.mkdir()
+    (folder / "odd.toml").write_text(text)
+    rc, _, err = run(capsys, "reproduce", "--out", tmp_path / "o", "--cases", folder)
+    assert rc == 2 and len(err.splitlines()) == 1 and "odd.toml" in err and word in err
+
+
+def test_reproduce_unknown_only(capsys, tmp_path):
+    rc, _, err = run(capsys, "reproduce", "--out", tmp_path, "--cases", CASES_DIR, "--only", "fig3")
+    assert rc == 2 and len(err.splitlines()) == 1 and "fig3" in err and "did you mean" in err
