@@ -202,18 +202,19 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
         T = t0[:, None] + spans[:, None] * tau  # (B, n+1), column 0 = start
         XX = np.concatenate([x0.T[:, :, None], X], axis=2)  # (B, 2, n+1)
         QQ = np.concatenate([np.zeros((len(act), 1)), Q], axis=1)
-        cols = _guards(dae, T.ravel(), XX.transpose(1, 0, 2).reshape(2, -1), np.repeat(P[:-2], n + 1, axis=1))
-        G, D, XD, XDD, PW = (c.reshape(-1, len(act), n + 1) for c in cols)
+        G = pointwise(dae.guard_values_function, T.ravel(), XX.transpose(1, 0, 2).reshape(2, -1),
+                      np.repeat(P[:-2], n + 1, axis=1)).reshape(-1, len(act), n + 1)
         requests = []  # (run, event, column before the crossing)
         for i, r in enumerate(act):
             if errors[i] is not None:
                 continue
             suppress = np.array([e in r.just_fired for e in range(len(dae.events))])
-            for j, e in crossings(G[:, i], directions, terminal & (not r.started), suppress, every):
-                requests.append((i, e, j))
-                if dae.events[e].action != "continue":
-                    break
-        located = _locate(dae, method, f_step, act, requests, T, XX, QQ, P, (G, D, XD, XDD, PW), directions)
+            hits = crossings(G[:, i], directions, terminal & (not r.started), suppress, every)
+            # everything up to the grid interval of the first stopping event; which of the
+            # events in that interval comes first is known only once they are located
+            j_stop = min((j for j, e in hits if dae.events[e].action != "continue"), default=n)
+            requests += [(i, e, j) for j, e in hits if j <= j_stop]
+        located = _locate(dae, method, f_step, act, requests, T, XX, QQ, P, directions)
         for (i, _, _), loc in zip(requests, located):
             if loc is None and errors[i] is None:
                 errors[i] = "integrator failure while locating an event"
@@ -222,10 +223,13 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
                 _failed_stretch(r, spans[i], method, errors[i])
                 continue
             r.started, r.max_span, r.just_fired = True, math.inf, set()
-            mine = [(j, e, loc) for (k, e, j), loc in zip(requests, located) if k == i]
-            for j, e, (te, xe, we) in mine:
-                r.events.append(EventRecord(dae.events[e].name, te, float(xe[0]), float(xe[1])))
-            stop = next(((j, e, loc) for j, e, loc in mine if dae.events[e].action != "continue"), None)
+            mine = sorted(((loc[0], j, e, loc) for (k, e, j), loc in zip(requests, located) if k == i),
+                          key=lambda item: item[0])
+            stop = next(((j, e, loc) for _, j, e, loc in mine if dae.events[e].action != "continue"), None)
+            for te, j, e, loc in mine:
+                if stop is not None and te > stop[2][0]:
+                    break
+                r.events.append(EventRecord(dae.events[e].name, te, float(loc[1][0]), float(loc[1][1])))
             if stop is None:
                 r.keep(T[i, 1:], X[i], r.work + Q[i], P[:-2, i], Z[i])
                 r.t, r.x, r.work = r.target, X[i][:, -1].copy(), r.work + Q[i, -1]
@@ -246,17 +250,20 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
                 r.mode, r.just_fired = spec.to_mode, {e}
 
 
-def _locate(dae, method, f_step, act, requests, T, XX, QQ, P, cols, directions):
+def _locate(dae, method, f_step, act, requests, T, XX, QQ, P, directions):
     """Locate every requested crossing: (t, x, work since the grid point), None on failure."""
     if not requests:
         return []
-    G, D, XD, XDD, PW = cols
     ri, ei, ji = (np.array(c) for c in zip(*requests))
-    d = directions[ei]
+    d, k = directions[ei], np.arange(len(ri))
     t_lo, t_hi = T[ri, ji], T[ri, ji + 1]
-    x_lo, p_lo = XX[ri, :, ji].T, P[:-2, ri]
-    hi_payload = [(XX[r, :, j + 1], QQ[r, j + 1] - QQ[r, j], XD[:, r, j + 1], XDD[:, r, j + 1],
-                   PW[0, r, j + 1]) for r, j in zip(ri, ji)]
+    x_lo, x_hi, p_lo = XX[ri, :, ji].T, XX[ri, :, ji + 1].T, P[:-2, ri]
+    n_req = len(ri)
+    g, dg, xd, xdd, pw = _guards(dae, np.concatenate([t_lo, t_hi]), np.hstack([x_lo, x_hi]), np.hstack([p_lo, p_lo]))
+    h_lo, h_hi = d * g[ei, k], d * g[ei, n_req + k]
+    d_lo, d_hi = d * dg[ei, k], d * dg[ei, n_req + k]
+    hi_payload = [(x_hi[:, n], QQ[r, j + 1] - QQ[r, j], xd[:, n_req + n], xdd[:, n_req + n], pw[n_req + n])
+                  for n, (r, j) in enumerate(zip(ri, ji))]
 
     def evaluate(idx, t):
         pp = np.vstack([p_lo[:, idx], t_lo[idx], t - t_lo[idx]])
@@ -269,8 +276,7 @@ def _locate(dae, method, f_step, act, requests, T, XX, QQ, P, cols, directions):
                                                for n in range(idx.size)]
 
     tol = 1e-13 * np.maximum(1.0, np.abs(t_hi)) + 1e-13
-    t_ev, payload, delta, failed = locate(evaluate, t_lo, t_hi, d * G[ei, ri, ji], d * G[ei, ri, ji + 1],
-                                          d * D[ei, ri, ji], d * D[ei, ri, ji + 1], hi_payload, tol)
+    t_ev, payload, delta, failed = locate(evaluate, t_lo, t_hi, h_lo, h_hi, d_lo, d_hi, hi_payload, tol)
     out = []
     for k, pay in enumerate(payload):
         if failed[k]:

@@ -325,6 +325,11 @@ class DAE:
         return self._fun("outputs", ca.vertcat(*self.outputs.values()))
 
     @cached_property
+    def guard_values_function(self) -> ca.Function:
+        """(t, x, z, p) -> event guards only, S eliminated: the cheap scan on a grid."""
+        return self._fun("guards", self.event_guards, explicit=True)
+
+    @cached_property
     def event_function(self) -> ca.Function:
         """(t, x, z, p) -> [guards; their time derivatives; x'; x''; power], S eliminated.
 
