@@ -366,3 +366,83 @@ def case4_k(m=20.0, l=20.0, Mb=10.0, g=G):
     state obeys d'' = k^2 d with k^2 = rho g/(Mb + m), whatever M: it grows like cosh(k t).
     """
     return math.sqrt(m / l * g / (Mb + m))
+
+
+# -- helpers for the tests ------------------------------------------------------------------
+_CACHE: dict = {}
+
+
+def cached(case: str, params: dict | None = None, t_end: float | None = None, torque=None) -> RefResult:
+    """:func:`integrate`, memoised (the references are shared by several tests)."""
+    key = (case, tuple(sorted((params or {}).items())), t_end,
+           None if torque is None else (tuple(torque[0]), tuple(torque[1])))
+    if key not in _CACHE:
+        _CACHE[key] = integrate(case, params, t_end=t_end, torque=torque)
+    return _CACHE[key]
+
+
+def reference_outputs(ref: RefResult, t, x, v, mode, M=None):
+    """S, a, taut, omega, r, ms, mb by hand at given states (no integration involved)."""
+    c = ref.case
+    t, x, v, mode = (np.asarray(q, float) for q in (t, x, v, mode))
+    M = ref.torque(t) if M is None else np.broadcast_to(np.asarray(M, float), t.shape)
+    mode = mode.astype(int)
+    a = np.array([c.accel(*args) for args in zip(t, x, v, M, mode)])
+    f = np.array([c.flux(vi, mi) for vi, mi in zip(v, mode)])
+    ms = np.array([c.ms(xi, mi) for xi, mi in zip(x, mode)])
+    return dict(a=a, S=ms * (a + c.p["g"] + f), taut=a + c.p["g"] + f, omega=c.omega(t, x, v),
+                r=c.radius(t, x), ms=ms, mb=c.mb(x))
+
+
+def tension_sensitivity(ref: RefResult, t, x, v, mode, M=None):
+    """|dS/dx|, |dS/dv| at given states (central differences of the hand-written S)."""
+    hx, hv = 1e-6, 1e-6
+    def S(dx, dv):
+        return reference_outputs(ref, t, np.asarray(x) + dx, np.asarray(v) + dv, mode, M)["S"]
+    return np.abs(S(hx, 0) - S(-hx, 0)) / (2 * hx), np.abs(S(0, hv) - S(0, -hv)) / (2 * hv)
+
+
+GUARDS = {
+    "fully_wound": lambda c, t, x, v, M, mode: x - c.p["l"],
+    "rope_unwound": lambda c, t, x, v, M, mode: x,
+    "stalled": lambda c, t, x, v, M, mode: v,
+    "ground_cleared": lambda c, t, x, v, M, mode: x - (c.p["l"] - c.p["h"]),
+    "ground_touched": lambda c, t, x, v, M, mode: x - (c.p["l"] - c.p["h"]),
+    "drum_reversed": lambda c, t, x, v, M, mode: c.omega(t, x, v),
+    "slack": lambda c, t, x, v, M, mode: c.taut(t, x, v, M, mode),
+}
+
+
+def event_time_tolerance(ref: RefResult, event, tol_x: float, tol_v: float) -> float:
+    """How far an event time may move if the state is off by (tol_x, tol_v) near it.
+
+    A guard error dg = |g_x| tol_x + |g_v| tol_v shifts the root by dg/|dg/dt| (first order;
+    the guard rate is taken with central differences on the hand-written guard and rhs).
+    The guard is evaluated in the mode just before the event.
+    """
+    name, te, xe, ve = event
+    c = ref.case
+    before = max(te - 1e-9, 0.0)
+    M, mode = float(ref.torque(before)[0]), int(ref.mode(before)[0])
+    g = lambda t, x, v: GUARDS[name](c, t, x, v, M, mode)
+    h = 1e-6
+    gx = (g(te, xe + h, ve) - g(te, xe - h, ve)) / (2 * h)
+    gv = (g(te, xe, ve + h) - g(te, xe, ve - h)) / (2 * h)
+    gt = (g(te + h, xe, ve) - g(te - h, xe, ve)) / (2 * h)
+    ae = c.accel(te, xe, ve, M, mode)
+    rate = gt + gx * ve + gv * ae
+    return (abs(gx) * tol_x + abs(gv) * tol_v) / abs(rate)
+
+
+def state_errors(tr, ref: RefResult):
+    """Pointwise |x - x_ref|, |v - v_ref|, |S - S_ref| on the trajectory's grid.
+
+    S_ref is evaluated at the reference state with the trajectory's mode: at a case-2 switch
+    the trajectory keeps one point, in the mode before the switch, and S jumps there by the
+    momentum flux rho v^2 (both one-sided values are right); likewise at a torque break.
+    """
+    y = ref.y(tr.t)
+    # output points at a torque break belong to the stretch before it: left-limit torque
+    M = ref.torque(np.maximum(tr.t - 1e-9, 0.0))
+    S_ref = reference_outputs(ref, tr.t, y[0], y[1], tr.mode, M)["S"]
+    return np.abs(tr.x - y[0]), np.abs(tr.v - y[1]), np.abs(tr.S - S_ref)

@@ -15,27 +15,63 @@ from typing import Callable
 import numpy as np
 
 
-def crossings(guards: np.ndarray, directions: np.ndarray, inclusive: np.ndarray,
-              suppress: np.ndarray, every: np.ndarray) -> list[tuple[int, int]]:
+def crossings(guards: np.ndarray, rates: np.ndarray, dt: np.ndarray, directions: np.ndarray,
+              inclusive: np.ndarray, suppress: np.ndarray, every: np.ndarray) -> list[tuple]:
     """Where event guards cross zero in their direction on one stretch.
 
-    ``guards`` is (events, points); column 0 is the start of the stretch.  A crossing between
-    columns j and j+1 needs the guard strictly on the "before" side at j and on or past zero
-    at j+1.  ``inclusive[e]``: a guard exactly at zero at column 0 counts as "before" (for
-    terminal events at the start of a run, e.g. x0 = 0 with the rope running off).
-    ``suppress[e]``: ignore column 0 (the event has just been handled there).  ``every[e]``:
-    report every crossing, not only the first.  Returns ``(j, e)`` pairs sorted by j.
+    ``guards`` and ``rates`` (their time derivatives) are (events, points); column 0 is the
+    start of the stretch; ``dt`` (points - 1) are the interval lengths.  A crossing between
+    columns j and j+1 is seen in two ways:
+
+    - a sign change: the guard strictly on the "before" side at j, on or past zero at j+1;
+    - a hidden excursion: before-side at both ends, but the cubic Hermite interpolant of the
+      guard (values and rates at both ends) reaches past zero inside the interval.  Its
+      fraction ``s`` of the interval is a hint where to look; it is confirmed by integration.
+
+    ``inclusive[e]``: a guard exactly at zero at column 0 counts as "before" (for terminal
+    events at the start of a run, e.g. x0 = 0 with the rope running off).  ``suppress[e]``:
+    ignore column 0 (the event has just been handled there).  ``every[e]``: report every
+    crossing, not only the first.  Returns ``(j, e, s)`` sorted by j; ``s`` is None for a
+    sign change.
     """
     h = guards * directions[:, None]  # before: h < 0, after: h >= 0
     before = h[:, :-1] < 0
     before[:, 0] |= inclusive & (h[:, 0] == 0)
     before[:, 0] &= ~suppress
     hit = before & (h[:, 1:] >= 0)
+    hit[:, 0] |= inclusive & (h[:, 0] > 0)  # already past at the start: happens at once
+    hidden_s = _hermite_peak(h[:, :-1], h[:, 1:], rates[:, :-1] * directions[:, None] * dt,
+                             rates[:, 1:] * directions[:, None] * dt)
+    hidden = before & (h[:, 1:] < 0) & np.isfinite(hidden_s)
     out = []
     for e in range(h.shape[0]):
-        idx = np.flatnonzero(hit[e])
-        out += [(int(j), e) for j in (idx if every[e] else idx[:1])]
-    return sorted(out)
+        found = sorted([(int(j), None) for j in np.flatnonzero(hit[e])]
+                       + [(int(j), float(hidden_s[e, j])) for j in np.flatnonzero(hidden[e])])
+        out += [(j, e, s) for j, s in (found if every[e] else found[:1])]
+    return sorted(out, key=lambda item: item[0])
+
+
+def _hermite_peak(h0, h1, b0, b1) -> np.ndarray:
+    """Where in (0, 1) the cubic Hermite interpolant (values h, scaled slopes b) reaches its
+    largest value if that value is >= 0; NaN elsewhere."""
+    A = 2 * h0 + b0 - 2 * h1 + b1
+    B = -3 * h0 - 2 * b0 + 3 * h1 - b1
+    C = b0
+    best = np.full(h0.shape, np.nan)
+    top = np.full(h0.shape, -np.inf)
+    disc = B * B - 3 * A * C
+    with np.errstate(invalid="ignore", divide="ignore"):
+        root = np.sqrt(np.where(disc >= 0, disc, np.nan))
+        cands = [(-B + root) / (3 * A), (-B - root) / (3 * A),
+                 np.where(A == 0, -C / (2 * B), np.nan)]
+    for s in cands:
+        ok = np.isfinite(s) & (s > 0) & (s < 1)
+        s = np.where(ok, s, 0.5)
+        val = ((A * s + B) * s + C) * s + h0
+        better = ok & (val >= 0) & (val > top)
+        best = np.where(better, s, best)
+        top = np.where(better, val, top)
+    return best
 
 
 def hermite_root(t0, t1, h0, h1, d0, d1, iterations: int = 30) -> np.ndarray:
@@ -79,9 +115,9 @@ def locate(evaluate: Callable, t_lo: np.ndarray, t_hi: np.ndarray, h_lo: np.ndar
     t_out, payload = hi.copy(), list(hi_payload)
     delta = np.zeros_like(lo)
     failed = np.zeros(lo.shape, dtype=bool)
-    done = (hlo == 0) | (hhi == 0)
-    t_out[hlo == 0] = lo[hlo == 0]
-    for k in np.flatnonzero(hlo == 0):
+    done = (hlo >= 0) | (hhi == 0)
+    t_out[hlo >= 0] = lo[hlo >= 0]
+    for k in np.flatnonzero(hlo >= 0):  # zero or already past at the start
         payload[k] = None
     guess = hermite_root(lo, hi, hlo, hhi, d_lo, d_hi)
     for _ in range(maxiter):

@@ -21,6 +21,7 @@ from .integrators import METHODS, consistent_tension, integrator, pointwise, run
 from .models import DAE, get_model
 from .results.trajectory import EventRecord, SolverStats, Trajectory
 
+_MIN_SCAN = 200  # events are found on the output grid: never coarser than t_end / 200
 _STRETCHES = 1  # per t_end; past a terminal event the integrator runs on harmlessly (x clamped)
 
 
@@ -121,7 +122,8 @@ def simulate(case, params: Mapping[str, Any] | None = None, *, method: str = "id
     ``t_end`` (s) defaults per case.  ``torque=(t_breaks, values)`` replaces the constant
     torque ``M`` by a piecewise-constant one (``values[i]`` on ``[t_breaks[i], t_breaks[i+1])``,
     the last value held; ``t_end`` then defaults to ``t_breaks[-1]``).  ``n_points``: output
-    points per ``t_end`` (events are added).  An integrator failure raises
+    points per ``t_end``, at least 200 (events are detected on this grid; event points are
+    added).  An integrator failure raises
     :class:`~winchocp.errors.IntegrationError` carrying the partial trajectory
     (``raise_on_failure=False`` returns it with status ``failed``).
     """
@@ -183,7 +185,7 @@ def _guards(dae: DAE, t, X, P):
 
 def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) -> None:
     stretch = runs[0].t_end / _STRETCHES
-    n = max(4, int(math.ceil(n_points / _STRETCHES)))
+    n = max(_MIN_SCAN, int(math.ceil(n_points / _STRETCHES)))
     f_grid = integrator(dae, method, rtol, atol, n)
     f_step = integrator(dae, method, rtol, atol, 1)
     directions = np.array([e.direction for e in dae.events], dtype=float)
@@ -202,20 +204,24 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
         T = t0[:, None] + spans[:, None] * tau  # (B, n+1), column 0 = start
         XX = np.concatenate([x0.T[:, :, None], X], axis=2)  # (B, 2, n+1)
         QQ = np.concatenate([np.zeros((len(act), 1)), Q], axis=1)
-        G = pointwise(dae.guard_values_function, T.ravel(), XX.transpose(1, 0, 2).reshape(2, -1),
-                      np.repeat(P[:-2], n + 1, axis=1)).reshape(-1, len(act), n + 1)
+        GD = pointwise(dae.guard_values_function, T.ravel(), XX.transpose(1, 0, 2).reshape(2, -1),
+                       np.repeat(P[:-2], n + 1, axis=1)).reshape(2, len(dae.events), len(act), n + 1)
+        G, D = GD[0], GD[1]
+        for i, r in enumerate(act):
+            _restart_side(G[:, i], directions, r.just_fired)
         requests = []  # (run, event, column before the crossing)
         for i, r in enumerate(act):
             if errors[i] is not None:
                 continue
             suppress = np.array([e in r.just_fired for e in range(len(dae.events))])
-            hits = crossings(G[:, i], directions, terminal & (not r.started), suppress, every)
+            hits = crossings(G[:, i], D[:, i], np.diff(T[i]), directions, terminal & (not r.started),
+                             suppress, every)
             # everything up to the grid interval of the first stopping event; which of the
             # events in that interval comes first is known only once they are located
-            j_stop = min((j for j, e in hits if dae.events[e].action != "continue"), default=n)
-            requests += [(i, e, j) for j, e in hits if j <= j_stop]
-        located = _locate(dae, method, f_step, act, requests, T, XX, QQ, P, directions)
-        for (i, _, _), loc in zip(requests, located):
+            j_stop = min((j for j, e, _ in hits if dae.events[e].action != "continue"), default=n)
+            requests += [(i, e, j, s) for j, e, s in hits if j <= j_stop]
+        located = _locate(dae, method, f_step, act, requests, T, XX, QQ, P, G, D, directions)
+        for (i, _, _, _), loc in zip(requests, located):
             if loc is None and errors[i] is None:
                 errors[i] = "integrator failure while locating an event"
         for i, r in enumerate(act):
@@ -223,8 +229,8 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
                 _failed_stretch(r, spans[i], method, errors[i])
                 continue
             r.started, r.max_span, r.just_fired = True, math.inf, set()
-            mine = sorted(((loc[0], j, e, loc) for (k, e, j), loc in zip(requests, located) if k == i),
-                          key=lambda item: item[0])
+            mine = sorted(((loc[0], j, e, loc) for (k, e, j, _), loc in zip(requests, located)
+                           if k == i and loc is not False), key=lambda item: item[0])
             stop = next(((j, e, loc) for _, j, e, loc in mine if dae.events[e].action != "continue"), None)
             for te, j, e, loc in mine:
                 if stop is not None and te > stop[2][0]:
@@ -250,19 +256,32 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
                 r.mode, r.just_fired = spec.to_mode, {e}
 
 
-def _locate(dae, method, f_step, act, requests, T, XX, QQ, P, directions):
+def _restart_side(g: np.ndarray, directions: np.ndarray, just_fired: set) -> None:
+    """After a mode switch the state sits on the switching guard, within round-off on either
+    side.  Guards that are zero to round-off at the restart are put on their "before" side
+    (so that a sibling event of the opposite direction, e.g. ground_touched right after
+    ground_cleared, is still seen when it comes); the event just handled is suppressed."""
+    if not just_fired:
+        return
+    for e in range(g.shape[0]):
+        ztol = 1e-10 * (1.0 + np.max(np.abs(g[e])))
+        if e not in just_fired and abs(g[e, 0]) <= ztol:
+            g[e, 0] = -directions[e] * ztol
+
+
+def _locate(dae, method, f_step, act, requests, T, XX, QQ, P, G, D, directions):
     """Locate every requested crossing: (t, x, work since the grid point), None on failure."""
     if not requests:
         return []
-    ri, ei, ji = (np.array(c) for c in zip(*requests))
-    d, k = directions[ei], np.arange(len(ri))
+    ri, ei, ji = (np.array(c) for c in list(zip(*requests))[:3])
+    hints = [q[3] for q in requests]
+    d = directions[ei]
     t_lo, t_hi = T[ri, ji], T[ri, ji + 1]
     x_lo, x_hi, p_lo = XX[ri, :, ji].T, XX[ri, :, ji + 1].T, P[:-2, ri]
-    n_req = len(ri)
-    g, dg, xd, xdd, pw = _guards(dae, np.concatenate([t_lo, t_hi]), np.hstack([x_lo, x_hi]), np.hstack([p_lo, p_lo]))
-    h_lo, h_hi = d * g[ei, k], d * g[ei, n_req + k]
-    d_lo, d_hi = d * dg[ei, k], d * dg[ei, n_req + k]
-    hi_payload = [(x_hi[:, n], QQ[r, j + 1] - QQ[r, j], xd[:, n_req + n], xdd[:, n_req + n], pw[n_req + n])
+    h_lo, h_hi = d * G[ei, ri, ji], d * G[ei, ri, ji + 1]
+    d_lo, d_hi = d * D[ei, ri, ji], d * D[ei, ri, ji + 1]
+    _, _, xd, xdd, pw = _guards(dae, t_hi, x_hi, p_lo)
+    hi_payload = [(x_hi[:, n], QQ[r, j + 1] - QQ[r, j], xd[:, n], xdd[:, n], pw[n])
                   for n, (r, j) in enumerate(zip(ri, ji))]
 
     def evaluate(idx, t):
@@ -275,11 +294,37 @@ def _locate(dae, method, f_step, act, requests, T, XX, QQ, P, directions):
         return h, d[idx] * dg[ei[idx], cols], [(X1[n, :, 0], Q1[n, 0], xd[:, n], xdd[:, n], pw[n])
                                                for n in range(idx.size)]
 
+    # a hidden excursion (no sign change at the grid points) is confirmed by integrating to
+    # the peak of its Hermite interpolant, which then closes the bracket
+    hidden = np.array([s is not None for s in hints])
+    real = np.ones(len(ri), dtype=bool)
+    pre_failed = np.zeros(len(ri), dtype=bool)
+    if hidden.any():
+        idx = np.flatnonzero(hidden)
+        t_peak = t_lo[idx] + np.array([hints[q] for q in idx]) * (t_hi[idx] - t_lo[idx])
+        hp, dp, pay = evaluate(idx, t_peak)
+        for n, q in enumerate(idx):
+            if not np.isfinite(hp[n]):
+                pre_failed[q] = True
+            elif hp[n] >= 0:
+                t_hi[q], h_hi[q], d_hi[q], hi_payload[q] = t_peak[n], hp[n], dp[n], pay[n]
+            else:
+                real[q] = False
     tol = 1e-13 * np.maximum(1.0, np.abs(t_hi)) + 1e-13
-    t_ev, payload, delta, failed = locate(evaluate, t_lo, t_hi, h_lo, h_hi, d_lo, d_hi, hi_payload, tol)
+    keep = np.flatnonzero(real & ~pre_failed)
+    sub = lambda a: a[keep]  # noqa: E731
+    t_ev, payload, delta, failed = np.zeros(len(ri)), [False] * len(ri), np.zeros(len(ri)), np.zeros(len(ri), bool)
+    if keep.size:
+        res = locate(lambda idx, t: evaluate(keep[idx], t), sub(t_lo), sub(t_hi), sub(h_lo), sub(h_hi),
+                     sub(d_lo), sub(d_hi), [hi_payload[q] for q in keep], sub(tol))
+        t_ev[keep], delta[keep], failed[keep] = res[0], res[2], res[3]
+        for n, q in enumerate(keep):
+            payload[q] = res[1][n]
     out = []
     for k, pay in enumerate(payload):
-        if failed[k]:
+        if not real[k]:
+            out.append(False)  # a hidden excursion that the integration did not confirm
+        elif failed[k] or pre_failed[k]:
             out.append(None)
         elif pay is None:  # the crossing is the grid point itself
             out.append((float(t_ev[k]), x_lo[:, k].copy(), 0.0))

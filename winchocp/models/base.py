@@ -325,22 +325,28 @@ class DAE:
         return self._fun("outputs", ca.vertcat(*self.outputs.values()))
 
     @cached_property
-    def guard_values_function(self) -> ca.Function:
-        """(t, x, z, p) -> event guards only, S eliminated: the cheap scan on a grid."""
-        return self._fun("guards", self.event_guards, explicit=True)
-
-    @cached_property
-    def event_function(self) -> ca.Function:
-        """(t, x, z, p) -> [guards; their time derivatives; x'; x''; power], S eliminated.
-
-        The derivatives let an event time found by Newton be reached by a Taylor step.
-        """
+    def _event_exprs(self) -> tuple:
+        """Event guards, their time derivatives, x', x'' and the power, S eliminated."""
         def d_dt(expr):
             return ca.mtimes(ca.jacobian(expr, self.x), self.ode_explicit) + ca.jacobian(expr, self.t)
 
         g = ca.substitute(self.event_guards, self.S, self.S_explicit)
         power = ca.substitute(self.outputs["power"], self.S, self.S_explicit)
-        return self._fun("events", ca.vertcat(g, d_dt(g), self.ode_explicit, d_dt(self.ode_explicit), power))
+        return g, d_dt(g), self.ode_explicit, d_dt(self.ode_explicit), power
+
+    @cached_property
+    def guard_values_function(self) -> ca.Function:
+        """(t, x, z, p) -> [event guards; their time derivatives] (z ignored): the grid scan."""
+        g, dg, *_ = self._event_exprs
+        return self._fun("guards", ca.vertcat(g, dg))
+
+    @cached_property
+    def event_function(self) -> ca.Function:
+        """(t, x, z, p) -> [guards; their time derivatives; x'; x''; power] (z ignored).
+
+        The derivatives let an event time found by Newton be reached by a Taylor step.
+        """
+        return self._fun("events", ca.vertcat(*self._event_exprs))
 
     @cached_property
     def assembly_function(self) -> ca.Function:

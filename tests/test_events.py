@@ -1,0 +1,303 @@
+"""Events: every kind fires where the scipy reference (tests/reference.py) says.
+
+Runs at rtol = 1e-12, atol = 1e-14 (the reference: DOP853 at the same tolerances, events by
+scipy's root finder on the dense output).  Event times must agree to 1e-8 s, except in
+case 4, where a state error made at time s grows like cosh(k (t - s)) (the model is linear,
+see reference.case4_k): there the bound is the guard error 100 rtol l cosh(k t) divided by
+the guard's rate (reference.event_time_tolerance) -- 4e-5 s for fully_wound at t = 18.8 s.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import reference as R
+from winchocp import simulate
+
+RTOL, ATOL = 1e-12, 1e-14
+METHODS = ("idas", "cvodes")
+T_EVENT = 1e-8  # s
+
+SCENARIOS = {
+    # name: (case, params, expected event names, expected status)
+    "fully_wound": ("ex1", {}, ["fully_wound"], "fully_wound"),
+    "rope_unwound-paper": ("ex2", {"M": 30, "x0": 60}, ["rope_unwound"], "rope_unwound"),
+    "rope_unwound-pickup": ("ex2", {"M": 30, "x0": 60, "flux": "pickup"}, ["rope_unwound"],
+                            "rope_unwound"),
+    "ground_cleared": ("ex2", {}, ["ground_cleared", "fully_wound"], "fully_wound"),
+    "ground_touched": ("ex2", {"M": 30, "x0": 55, "v0": 4},
+                       ["ground_cleared", "stalled", "ground_touched", "rope_unwound"], "rope_unwound"),
+    "ground_touched-pickup": ("ex2", {"M": 30, "x0": 55, "v0": 4, "flux": "pickup"},
+                              ["ground_cleared", "stalled", "ground_touched", "rope_unwound"],
+                              "rope_unwound"),
+    "boundary-start-winding": ("ex2", {"x0": 60, "M": 60}, ["fully_wound"], "fully_wound"),
+    "stalled-ex3": ("ex3", {"gr": 0.044}, ["stalled", "stalled"], "t_end"),
+    "stalled-ex3-annulus": ("ex3", {"gr": 0.044, "inertia": "annulus", "bending": False},
+                            ["stalled", "stalled"], "t_end"),
+    "ex4-40.25": ("ex4", {"M": 40.25}, ["drum_reversed", "stalled", "rope_unwound"], "rope_unwound"),
+    "ex4-40.254": ("ex4", {"M": 40.254}, ["drum_reversed", "fully_wound"], "fully_wound"),
+    # slack: S/ms = a + g + f crosses 0 downward
+    "slack-ex1-paying-out": ("ex1", {"x0": 10, "v0": -5, "M": -20}, ["slack"], "slack"),
+    # winding fast against a strong negative torque: the flux force rho v^2 falls with v
+    # faster than the hanging part's weight share grows (x0 = 40 so that Mb/2 + rho x is big)
+    "slack-ex2-winding": ("ex2", {"x0": 40, "v0": 10, "M": -150}, ["slack"], "slack"),
+    "slack-ex2-after-stall": ("ex2", {"v0": 10, "M": -15}, ["stalled", "slack"], "slack"),
+    "slack-ex2-after-stall-pickup": ("ex2", {"v0": 10, "M": -15, "flux": "pickup"},
+                                     ["stalled", "slack"], "slack"),
+    "slack-ex4": ("ex4", {"x0": 15, "v0": -5, "M": -22, "alpha": 0.01}, ["slack"], "slack"),
+}
+
+_RUNS: dict = {}
+
+
+def run(key, method):
+    if (key, method) not in _RUNS:
+        case, params, _, _ = SCENARIOS[key]
+        _RUNS[key, method] = simulate(case, params, method=method, rtol=RTOL, atol=ATOL)
+    return _RUNS[key, method]
+
+
+def ref_of(key):
+    case, params, _, _ = SCENARIOS[key]
+    return R.cached(case, params)
+
+
+def time_tolerance(case, params, ev, rtol=RTOL):
+    if case != "ex4":  # at the default rtol 1e-10: measured <= 2e-8 s in test_simulate
+        return T_EVENT if rtol <= RTOL else 1e-7
+    l = {**R.DEFAULTS[case], **params}["l"]
+    tol_x = 100 * rtol * l * math.cosh(R.case4_k() * ev[1])
+    return max(T_EVENT, R.event_time_tolerance(R.cached(case, params), ev, tol_x, tol_x))
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("key", list(SCENARIOS))
+def test_events_match_reference(key, method):
+    case, params, names, status = SCENARIOS[key]
+    ref, tr = ref_of(key), run(key, method)
+    # the scenario is what the reference says, and the package agrees
+    assert ref.names() == names and ref.status == status
+    assert [e.name for e in tr.events] == names
+    assert tr.status == status
+    for e, er in zip(tr.events, ref.events):
+        tol = time_tolerance(case, params, er)
+        assert abs(e.t - er[1]) <= tol, (e.name, e.t - er[1], tol)
+        # the recorded state is the reference state there (to the same accuracy)
+        assert abs(e.x - er[2]) <= 1e-7 + abs(er[3]) * tol, e.name
+        assert abs(e.v - er[3]) <= 1e-7 + 10 * tol, e.name
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("key", list(SCENARIOS))
+def test_terminal_events_end_the_run(key, method):
+    """A terminal event is the last event and the last point; continue/switch ones are not."""
+    case, params, names, status = SCENARIOS[key]
+    tr = run(key, method)
+    terminal = {"fully_wound", "rope_unwound", "slack"}
+    for e in tr.events[:-1]:
+        assert e.name not in terminal
+        assert tr.t[-1] > e.t  # the run went on past a non-terminal event
+        assert np.any(tr.t > e.t + 1e-3)
+    # events are in time order and none lies past the end of the run
+    assert all(a.t <= b.t for a, b in zip(tr.events, tr.events[1:]))
+    assert all(e.t <= tr.t[-1] for e in tr.events)
+    last = tr.events[-1]
+    if status == "t_end":
+        assert last.name not in terminal
+        assert tr.t[-1] == pytest.approx(R.T_END[case], abs=1e-12)
+    else:
+        assert last.name == status == tr.status
+        assert tr.t[-1] == last.t and tr.x[-1] == last.x and tr.v[-1] == last.v
+        assert np.all(np.diff(tr.t) >= 0)
+        assert f"at t = {last.t:.10g} s" in tr.message
+    # the guard is (numerically) zero at the final point of a terminal event
+    if status == "fully_wound":
+        assert tr.x[-1] == pytest.approx({**R.DEFAULTS[case], **params}["l"], abs=1e-9)
+    elif status == "rope_unwound":
+        assert abs(tr.x[-1]) < 1e-9
+    elif status == "slack":
+        assert abs(tr.taut[-1]) < 1e-8 and abs(tr.S[-1]) < 1e-6
+        assert np.all(tr.taut[:-1] > 0)
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("key", [k for k in SCENARIOS if k.startswith("slack")])
+def test_slack_is_where_tension_per_hanging_mass_vanishes(key, method):
+    """taut = S/ms = a + g + f from the hand-written formulas at the reference event state,
+    and the package's own S/ms, both vanish at the event; the motion there is the
+    reference's (winding for slack-ex2-winding: v > 0)."""
+    case, params, _, _ = SCENARIOS[key]
+    tr, ref = run(key, method), ref_of(key)
+    ev = ref.event("slack")
+    c = ref.case
+    mode = int(ref.mode(ev[1] - 1e-9)[0])
+    assert abs(c.taut(ev[1], ev[2], ev[3], params["M"], mode)) < 1e-9
+    np.testing.assert_allclose(tr.S / tr.ms, tr.taut, rtol=1e-10, atol=1e-10)
+    assert tr.S[-1] / tr.ms[-1] == pytest.approx(0.0, abs=1e-8)
+    if key == "slack-ex2-winding":
+        assert tr.events[-1].v > 5.0 and np.all(tr.v > 0)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_ground_cleared_switches_the_mode(method):
+    """Case 2 winding: mode 0 (ms = rho h, flux) until x = l - h, then mode 1
+    (ms = m (l - x)/l, no flux); S jumps at the switch (flux force rho v^2 and the change of
+    a); the trajectory keeps the pre-switch value at the event point."""
+    tr, ref = run("ground_cleared", method), ref_of("ground_cleared")
+    te = tr.event("ground_cleared").t
+    before, after = tr.t <= te, tr.t > te
+    assert np.all(tr.mode[before] == 0) and np.all(tr.mode[after] == 1)
+    np.testing.assert_allclose(tr.ms[before], 20.0, rtol=1e-14)
+    np.testing.assert_allclose(tr.ms[after], 80.0 - tr.x[after], rtol=1e-12)
+    assert np.all(tr.x[before] <= 60.0 + 1e-9) and np.all(tr.x[after] > 60.0)
+    # S just after the switch (reference state, mode 1) vs the last point before it (mode 0)
+    ev = ref.event("ground_cleared")
+    c = ref.case
+    S0 = c.tension(ev[1], ev[2], ev[3], 60.0, 0)
+    S1 = c.tension(ev[1], ev[2], ev[3], 60.0, 1)
+    # jump S0 - S1 = ms f + ms (a0 - a1), ms = 20 in both modes there, ms f = rho v^2 = v^2
+    a0, a1 = c.accel(ev[1], ev[2], ev[3], 60.0, 0), c.accel(ev[1], ev[2], ev[3], 60.0, 1)
+    assert S0 - S1 == pytest.approx(ev[3] ** 2 + 20.0 * (a0 - a1), rel=1e-12)
+    assert tr.S[before][-1] == pytest.approx(S0, rel=1e-8)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_ground_touched_switches_back(method):
+    tr = run("ground_touched", method)
+    cleared, touched = tr.event("ground_cleared"), tr.event("ground_touched")
+    stall = tr.event("stalled")
+    assert cleared.t < stall.t < touched.t
+    assert cleared.v > 0 and touched.v < 0
+    assert cleared.x == pytest.approx(60.0, abs=1e-9) and touched.x == pytest.approx(60.0, abs=1e-9)
+    seg1 = (tr.t > cleared.t) & (tr.t <= touched.t)
+    assert np.all(tr.mode[tr.t <= cleared.t] == 0)
+    assert np.all(tr.mode[seg1] == 1)
+    assert np.all(tr.mode[tr.t > touched.t] == 0)
+
+
+def test_start_on_the_ground_boundary_takes_the_direction_of_motion():
+    """x0 = l - h at rest: M = 30 < ms g r pays out (mode 0 from the start), M = 60 winds
+    (mode 1 from the start)."""
+    down = run("rope_unwound-paper", "idas")
+    assert np.all(down.mode == 0)
+    up = run("boundary-start-winding", "idas")
+    assert np.all(up.mode == 1)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_stalled_is_not_terminal_and_v_changes_sign(method):
+    tr = run("stalled-ex3", method)
+    assert tr.status == "t_end"
+    for e in tr.events:
+        assert e.name == "stalled" and abs(e.v) < 1e-9
+        i = np.searchsorted(tr.t, e.t)
+        assert tr.v[i - 1] > 0 > tr.v[i]
+    # oscillation at the boundary (paper, gr = 0.044): x goes back and forth, stays in (0, l)
+    assert np.all(tr.x[1:] > 0) and tr.x.max() < 20
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_paper_statements_case4(method):
+    """M = 40.254 winds the whole rope; M = 40.25 does not: the drum reverses, the rope
+    stalls and runs off (physics.md, Fig. 13-14)."""
+    wind, fail = run("ex4-40.254", method), run("ex4-40.25", method)
+    assert wind.status == "fully_wound" and wind.x[-1] == pytest.approx(20.0, abs=1e-9)
+    assert fail.status == "rope_unwound"
+    assert [e.name for e in fail.events] == ["drum_reversed", "stalled", "rope_unwound"]
+    # omega changes sign at drum_reversed while x still grows (radius growth winds rope)
+    for tr in (wind, fail):
+        e = tr.event("drum_reversed")
+        i = np.searchsorted(tr.t, e.t)
+        assert tr.omega[i - 1] > 0 > tr.omega[i]
+        assert e.v > 0
+    assert fail.event("stalled").t > fail.event("drum_reversed").t
+    assert np.max(fail.x) < 20.0
+
+
+def test_case4_runs_agree_before_they_diverge():
+    """Near the threshold the runs for M = 40.25 and 40.254 coincide early on (their
+    difference is the forced response to dM = 0.004, growing like cosh(k t)) and part
+    later.  On t <= 5 s the difference must be the linear response computed from the
+    reference: x(t; M + dM) - x(t; M), to 1e-6 relative."""
+    a, b = run("ex4-40.25", "cvodes"), run("ex4-40.254", "cvodes")
+    common, ia, ib = np.intersect1d(a.t, b.t, return_indices=True)
+    early = common <= 5.0
+    ra, rb = ref_of("ex4-40.25"), ref_of("ex4-40.254")
+    d_pkg = b.x[ib][early] - a.x[ia][early]
+    d_ref = rb.x(common[early]) - ra.x(common[early])
+    assert np.max(np.abs(d_ref)) > 1e-4  # distinguishable...
+    np.testing.assert_allclose(d_pkg, d_ref, rtol=0, atol=1e-6 * np.max(np.abs(d_ref)) + 1e-9)
+
+
+# -- events that share an output interval or hide between output points ---------------------
+# The first two guard the fix of commit 27ee534 (events of one output interval used to be
+# taken in the order of their index, not of their time).  The last two fail as the package
+# stands: crossings are detected only from guard signs on the output grid, so a guard that
+# crosses zero and returns within one output interval is not seen.
+
+def _names_times(tr):
+    return [(e.name, e.t) for e in tr.events]
+
+
+def _check_events(tr, ref, tol=T_EVENT):
+    assert [e.name for e in tr.events] == ref.names(), _names_times(tr)
+    for e, er in zip(tr.events, ref.events):
+        assert abs(e.t - er[1]) <= tol, (e.name, e.t - er[1])
+    assert tr.status == ref.status
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_stall_shortly_before_a_terminal_event_is_recorded(method):
+    """ex1 from x0 = 0.1 mm, v0 = 1 cm/s with M = 40 < m g r: v crosses 0 at 6.9 ms and the
+    rope is off the drum at 20.5 ms -- both inside the first output interval (50 ms).  Before
+    27ee534 only rope_unwound was reported ('stalled', index 2, was never located because
+    the terminal rope_unwound, index 1, of the same interval was handled first)."""
+    params = {"x0": 1e-4, "v0": 0.01, "M": 40.0}
+    ref = R.cached("ex1", params)
+    assert ref.names() == ["stalled", "rope_unwound"]
+    _check_events(simulate("ex1", params, method=method, rtol=RTOL, atol=ATOL), ref)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_no_event_is_recorded_after_the_terminal_one(method):
+    """ex2 winding against M = -121.7: the rope goes slack at t = 0.9145 s (v = 0.37 m/s) and
+    the run ends there.  Before 27ee534 a 'stalled' at 0.9517 s was also recorded -- after the
+    end of the run, found on the integrator's continuation past the terminal event."""
+    params = {"x0": 40.0, "v0": 10.0, "M": -121.7}
+    ref = R.cached("ex2", params)
+    assert ref.names() == ["slack"]
+    tr = simulate("ex2", params, method=method, rtol=RTOL, atol=ATOL)
+    assert all(e.t <= tr.t[-1] for e in tr.events), _names_times(tr)
+    _check_events(tr, ref)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_short_excursion_past_the_ground_boundary_switches_the_mode(method):
+    """ex2 from x0 = 59.999 m, v0 = 5 cm/s, M = 30: x rises above l - h = 60 m at 26 ms and
+    falls back at 85 ms, within one 0.1 s output interval, so the guard has the same sign at
+    both grid points and the package never switches to the hanging mode."""
+    params = {"x0": 59.999, "v0": 0.05, "M": 30.0}
+    ref = R.cached("ex2", params)
+    assert ref.names() == ["ground_cleared", "stalled", "ground_touched", "rope_unwound"]
+    _check_events(simulate("ex2", params, method=method, rtol=RTOL, atol=ATOL), ref)
+
+
+@pytest.mark.parametrize("case, params", [("ex2", {"M": 30, "x0": 55, "v0": 4}), ("ex4", {"M": 40.254})],
+                         ids=["ex2-up-and-back", "ex4-40.254"])
+@pytest.mark.parametrize("n_points", [5, 10])
+def test_events_do_not_depend_on_the_output_resolution(case, params, n_points):
+    """n_points is documented as the number of output points ('events are added'); it must
+    not change the physics.  With n_points = 5 (output every 10 s) the case-2 run from
+    x0 = 55 m, v0 = 4 m/s misses both mode switches and so integrates the wrong equations
+    (stalls at 4.20 s instead of 5.73 s, runs off at 17.13 s instead of 20.09 s).  The case-4
+    run (outputs at 0, 4, 8 .. s) misses drum_reversed: omega = 0 at the start (rest), > 0
+    until 3.87 s, < 0 at t = 4 s, so the first interval shows no sign change."""
+    # default tolerances (rtol 1e-10): at rtol 1e-12 a failed stretch is retried shorter,
+    # which happens to refine the grid and hide the problem; event times as in
+    # test_simulate (1e-7 s; case 4 with its cosh growth)
+    ref = R.cached(case, params)
+    tr = simulate(case, params, n_points=n_points)
+    tol = max(time_tolerance(case, params, e, rtol=1e-10) for e in ref.events)
+    _check_events(tr, ref, tol)
