@@ -16,39 +16,46 @@ import numpy as np
 
 
 def crossings(guards: np.ndarray, rates: np.ndarray, dt: np.ndarray, directions: np.ndarray,
-              inclusive: np.ndarray, suppress: np.ndarray, every: np.ndarray) -> list[tuple]:
-    """Where event guards cross zero in their direction on one stretch.
+              inclusive: np.ndarray, suppress: np.ndarray, every: np.ndarray) -> list[list[tuple]]:
+    """Where event guards cross zero in their direction, for a batch of stretches.
 
-    ``guards`` and ``rates`` (their time derivatives) are (events, points); column 0 is the
-    start of the stretch; ``dt`` (points - 1) are the interval lengths.  A crossing between
-    columns j and j+1 is seen in two ways:
+    ``guards`` and ``rates`` (their time derivatives) are (events, runs, points); column 0
+    is the start of each stretch; ``dt`` (runs, points - 1) are the interval lengths.  A
+    crossing between columns j and j+1 is seen in two ways:
 
     - a sign change: the guard strictly on the "before" side at j, on or past zero at j+1;
     - a hidden excursion: before-side at both ends, but the cubic Hermite interpolant of the
       guard (values and rates at both ends) reaches past zero inside the interval.  Its
       fraction ``s`` of the interval is a hint where to look; it is confirmed by integration.
 
-    ``inclusive[e]``: a guard exactly at zero at column 0 counts as "before" (for terminal
-    events at the start of a run, e.g. x0 = 0 with the rope running off).  ``suppress[e]``:
-    ignore column 0 (the event has just been handled there).  ``every[e]``: report every
-    crossing, not only the first.  Returns ``(j, e, s)`` sorted by j; ``s`` is None for a
-    sign change.
+    ``inclusive`` (runs, events): a guard exactly at zero at column 0 counts as "before", and
+    one already past zero there is a crossing at column 0 (terminal events at the start of
+    a run: x0 = 0 with the rope running off, a rope slack from the start).  ``suppress``
+    (runs, events): ignore column 0 (the event has just been handled there).  ``every[e]``:
+    report every crossing, not only the first.  Returns, per run, ``(j, e, s)`` sorted by j;
+    ``s`` is None for a sign change.
     """
-    h = guards * directions[:, None]  # before: h < 0, after: h >= 0
-    before = h[:, :-1] < 0
-    before[:, 0] |= inclusive & (h[:, 0] == 0)
-    before[:, 0] &= ~suppress
-    hit = before & (h[:, 1:] >= 0)
-    hit[:, 0] |= inclusive & (h[:, 0] > 0)  # already past at the start: happens at once
-    hidden_s = _hermite_peak(h[:, :-1], h[:, 1:], rates[:, :-1] * directions[:, None] * dt,
-                             rates[:, 1:] * directions[:, None] * dt)
-    hidden = before & (h[:, 1:] < 0) & np.isfinite(hidden_s)
-    out = []
-    for e in range(h.shape[0]):
-        found = sorted([(int(j), None) for j in np.flatnonzero(hit[e])]
-                       + [(int(j), float(hidden_s[e, j])) for j in np.flatnonzero(hidden[e])])
-        out += [(j, e, s) for j, s in (found if every[e] else found[:1])]
-    return sorted(out, key=lambda item: item[0])
+    h = guards * directions[:, None, None]  # before: h < 0, after: h >= 0
+    r = rates * directions[:, None, None]
+    b0, b1 = r[..., :-1] * dt[None], r[..., 1:] * dt[None]  # slopes scaled to each interval
+    inc, sup = inclusive.T, suppress.T
+    before = h[..., :-1] < 0
+    before[..., 0] |= inc & (h[..., 0] == 0)
+    before[..., 0] &= ~sup
+    hit = before & (h[..., 1:] >= 0)
+    hit[..., 0] |= inc & (h[..., 0] > 0)  # already past at the start: happens at once
+    candidates = before & (h[..., 1:] < 0) & (np.maximum(b0, -b1) > 0)
+    hidden_s = np.full(h[..., 1:].shape, np.nan)
+    if candidates.any():  # only where the guard heads towards zero at an end
+        hidden_s[candidates] = _hermite_peak(h[..., :-1][candidates], h[..., 1:][candidates],
+                                             b0[candidates], b1[candidates])
+    hidden = candidates & np.isfinite(hidden_s)
+    out = [[] for _ in range(h.shape[1])]
+    for e, i, j in sorted(zip(*np.nonzero(hit | hidden))):
+        s = None if hit[e, i, j] else float(hidden_s[e, i, j])
+        if every[e] or not any(q[1] == e for q in out[i]):
+            out[i].append((int(j), int(e), s))
+    return [sorted(run, key=lambda item: item[0]) for run in out]
 
 
 def _hermite_peak(h0, h1, b0, b1) -> np.ndarray:

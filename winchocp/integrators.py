@@ -17,6 +17,7 @@ import casadi as ca
 import numpy as np
 
 from .models import DAE
+from .vectorize import evaluate
 
 METHODS = ("idas", "cvodes")
 _CACHE: dict[tuple, ca.Function] = {}
@@ -73,10 +74,10 @@ def mapped(f: ca.Function, batch: int) -> ca.Function:
     return _MAP_CACHE[key]
 
 
-def pointwise(f: ca.Function, t, X, P) -> np.ndarray:
-    """Evaluate a (t, x, z, p) function of the DAE column by column (z = consistent S)."""
+def pointwise(f: ca.Function, t, X, P, Z=0.0) -> np.ndarray:
+    """Evaluate a (t, x, z, p) function of the DAE on every column (numpy replay of its SX)."""
     t = np.atleast_1d(np.asarray(t, dtype=float)).reshape(1, -1)
-    return np.asarray(f(t, X, 0.0, P))
+    return evaluate(f, t, X, np.atleast_2d(Z), P)
 
 
 def consistent_tension(dae: DAE, t, X, P) -> np.ndarray:

@@ -209,17 +209,17 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
         G, D = GD[0], GD[1]
         for i, r in enumerate(act):
             _restart_side(G[:, i], directions, r.just_fired)
-        requests = []  # (run, event, column before the crossing)
-        for i, r in enumerate(act):
-            if errors[i] is not None:
-                continue
-            suppress = np.array([e in r.just_fired for e in range(len(dae.events))])
-            hits = crossings(G[:, i], D[:, i], np.diff(T[i]), directions, terminal & (not r.started),
-                             suppress, every)
+        ok = [i for i, r in enumerate(act) if errors[i] is None]
+        n_ev = len(dae.events)
+        inclusive = np.array([terminal & (not act[i].started) for i in ok], dtype=bool).reshape(len(ok), n_ev)
+        suppress = np.array([[e in act[i].just_fired for e in range(n_ev)] for i in ok], dtype=bool).reshape(len(ok), n_ev)
+        hits = crossings(G[:, ok], D[:, ok], np.diff(T[ok], axis=1), directions, inclusive, suppress, every)
+        requests = []  # (run, event, column before the crossing, hidden-excursion hint)
+        for i, run_hits in zip(ok, hits):
             # everything up to the grid interval of the first stopping event; which of the
             # events in that interval comes first is known only once they are located
-            j_stop = min((j for j, e, _ in hits if dae.events[e].action != "continue"), default=n)
-            requests += [(i, e, j, s) for j, e, s in hits if j <= j_stop]
+            j_stop = min((j for j, e, _ in run_hits if dae.events[e].action != "continue"), default=n)
+            requests += [(i, e, j, s) for j, e, s in run_hits if j <= j_stop]
         located = _locate(dae, method, f_step, act, requests, T, XX, QQ, P, G, D, directions)
         for (i, _, _, _), loc in zip(requests, located):
             if loc is None and errors[i] is None:
@@ -358,8 +358,7 @@ def _assemble(model, dae: DAE, runs: list[_Run], method, rtol, atol) -> list[Tra
     own_alg = np.zeros(t.size)
     if method == "idas":
         has = np.isfinite(own)
-        own_alg[has] = np.asarray(dae.alg_function(t[has].reshape(1, -1), X[:, has],
-                                                   own[has].reshape(1, -1), P[:, has])).ravel()
+        own_alg[has] = pointwise(dae.alg_function, t[has], X[:, has], P[:, has], own[has].reshape(1, -1)).ravel()
     names = ("S", "alg") + dae.output_names
     result, start = [], 0
     for r, size in zip(runs, sizes):
