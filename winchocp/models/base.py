@@ -380,6 +380,14 @@ class DAE:
         return {"t": self.t, "x": self.x, "z": self.z, "p": self.p, "ode": self.ode, "alg": self.alg}
 
 
+def hanging_rope(s: Symbols) -> tuple:
+    """Linear density rho, hanging mass ms = m (1 - x/l) and wound mass mb = m x/l (kg) of a
+    rope that hangs freely from the drum (cases 1, 3, 4; case 2 before the ground is cleared
+    differs)."""
+    rho = s.p["m"] / s.p["l"]
+    return rho, s.p["m"] - rho * s.x, rho * s.x
+
+
 def common_parameters(**defaults: float) -> dict[str, Parameter]:
     """The parameters shared by the cases, with case-specific paper defaults."""
     pos = dict(low=0.0, low_open=True)

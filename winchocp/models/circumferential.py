@@ -7,7 +7,7 @@ the paper warns against, ``J eps + (dJ/dt) omega`` with ``dJ/dt = (m/l) v r^2``.
 """
 from __future__ import annotations
 
-from .base import Model, Option, Physics, common_parameters
+from .base import Model, Option, Physics, common_parameters, hanging_rope
 
 
 class Circumferential(Model):
@@ -23,9 +23,7 @@ class Circumferential(Model):
 
     def physics(self, s, options):
         p = s.p
-        rho = p["m"] / p["l"]
-        ms = p["m"] - rho * s.x
-        mb = rho * s.x
+        rho, ms, mb = hanging_rope(s)
         r = p["r"]
         J = (p["Mb"] / 2 + mb) * r**2
         omega, eps = s.v / r, s.a / r

@@ -16,7 +16,7 @@ import math
 
 import casadi as ca
 
-from .base import Model, Option, Parameter, Physics, common_parameters
+from .base import Model, Option, Parameter, Physics, common_parameters, hanging_rope
 
 
 class Radial(Model):
@@ -38,9 +38,7 @@ class Radial(Model):
 
     def physics(self, s, options):
         p = s.p
-        rho = p["m"] / p["l"]
-        ms = p["m"] - rho * s.x
-        mb = rho * s.x
+        rho, ms, mb = hanging_rope(s)
         r0, gr = p["r0"], p["gr"]
         r = ca.sqrt(gr * s.x / math.pi + r0**2)
         r_x = gr / (2 * math.pi * r)

@@ -8,7 +8,7 @@ The equations depend on t explicitly.
 """
 from __future__ import annotations
 
-from .base import EventSpec, Model, Parameter, Physics, common_parameters
+from .base import EventSpec, Model, Parameter, Physics, common_parameters, hanging_rope
 
 
 class Regulated(Model):
@@ -29,9 +29,7 @@ class Regulated(Model):
 
     def physics(self, s, options):
         p = s.p
-        rho = p["m"] / p["l"]
-        ms = p["m"] - rho * s.x
-        mb = rho * s.x
+        rho, ms, mb = hanging_rope(s)
         alpha = p["alpha"]
         r = p["r0"] + alpha * s.t
         J = (p["Mb"] + mb) * r**2
