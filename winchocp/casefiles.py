@@ -101,8 +101,10 @@ def load_all(folder: "str | Path") -> list[FigureSpec]:
 
 
 def default_folder() -> Path:
-    """``./cases`` if there is one, else ``cases/`` beside the package's source tree."""
-    for candidate in (Path.cwd() / "cases", Path(__file__).resolve().parent.parent / "cases"):
+    """``./cases`` if there is one, else the case files installed with the package (or
+    ``cases/`` beside the source tree)."""
+    here = Path(__file__).resolve().parent
+    for candidate in (Path.cwd() / "cases", here / "cases", here.parent / "cases"):
         if candidate.is_dir():
             return candidate
     return Path.cwd() / "cases"
