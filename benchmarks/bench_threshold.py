@@ -22,7 +22,9 @@ import argparse
 import math
 import time
 
-from winchocp import threshold as thr
+import importlib
+
+thr = importlib.import_module("winchocp.threshold")  # the module (winchocp.threshold is also the function)
 from winchocp.simulate import simulate
 
 CASES = {
