@@ -29,6 +29,7 @@ _BINARY = {
     ca.OP_IF_ELSE_ZERO: lambda c, a: np.where(c != 0, a, 0.0),
 }
 _CACHE: dict[int, "Vectorized"] = {}
+_REPLAY_FROM = 16  # columns: below this CasADi's own call is cheaper than the replay
 
 
 class Vectorized:
@@ -50,7 +51,7 @@ class Vectorized:
 
     def __call__(self, *args) -> np.ndarray:
         cols = max(np.shape(a)[-1] if np.ndim(a) == 2 else 1 for a in args)
-        if not self.supported:
+        if not self.supported or cols < _REPLAY_FROM:
             return np.asarray(self.f(*args)).reshape(-1, cols)
         inputs = [np.atleast_2d(np.asarray(a, dtype=float)) for a in args]
         work: dict[int, np.ndarray] = {}
