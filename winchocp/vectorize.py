@@ -51,6 +51,8 @@ class Vectorized:
 
     def __call__(self, *args) -> np.ndarray:
         cols = max(np.shape(a)[-1] if np.ndim(a) == 2 else 1 for a in args)
+        if cols == 0 or any(np.size(a) == 0 for a in args):
+            return np.zeros((self.f.nnz_out(0), 0))
         if not self.supported or cols < _REPLAY_FROM:
             return np.asarray(self.f(*args)).reshape(-1, cols)
         inputs = [np.atleast_2d(np.asarray(a, dtype=float)) for a in args]
