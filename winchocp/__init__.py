@@ -12,9 +12,12 @@ from .models import MODELS, get_model
 from .results import EventRecord, Trajectory
 from .simulate import simulate, simulate_many
 from .threshold import threshold
+from .optimize import optimize
 from .results.threshold import ThresholdResult
+from .results.optimal import OptimalResult
 
 __version__ = "0.1.0"
 
-__all__ = ["EventRecord", "InfeasibleError", "IntegrationError", "MODELS", "ParameterError",
-           "ThresholdResult", "Trajectory", "get_model", "simulate", "simulate_many", "threshold"]
+__all__ = ["EventRecord", "InfeasibleError", "IntegrationError", "MODELS", "OptimalResult",
+           "ParameterError", "ThresholdResult", "Trajectory", "get_model", "optimize", "simulate",
+           "simulate_many", "threshold"]

@@ -71,13 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for name in COMMAND_MODULES:
-        try:
-            module = import_module(f"{__name__}.{name}")
-        except ModuleNotFoundError as err:  # TEMPORARY while the command is being written
-            if err.name != f"{__name__}.{name}":
-                raise
-            continue
-        module.register(sub)
+        import_module(f"{__name__}.{name}").register(sub)
     return parser
 
 

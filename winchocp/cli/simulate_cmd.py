@@ -76,12 +76,11 @@ def case_listing() -> list[dict]:
 
 
 def _problem_defaults() -> dict:
-    """Optimal-control defaults per case, if the optimisation layer provides them."""
-    try:
-        from ..optimize import case_defaults
-    except ImportError:
-        return {}
-    return {name: {"optimal_control": d} for name, d in case_defaults().items()}
+    """The optimal-control parameters (set with --set in ``winchocp optimize``) per case."""
+    from ..models import MODELS
+    from ..optimize import ocp_parameters
+
+    return {name: {"optimal_control": ocp_parameters(name)} for name in MODELS}
 
 
 def run_cases(args) -> int:
@@ -100,8 +99,8 @@ def run_cases(args) -> int:
             default = str(o["default"]).lower() if isinstance(o["default"], bool) else o["default"]
             w(f"  option {o['name']} = {choices} (default {default}): {o['description']}\n")
         w("  events: " + ", ".join(f"{e['name']} ({e['action']})" for e in c["events"]) + "\n")
-        oc = c.get("optimal_control")
-        if oc:
-            w("  optimal control: " + ", ".join(f"{k} = {v}" for k, v in oc.items()) + "\n")
+        for p in c.get("optimal_control", ()):
+            default = "none" if p["default"] is None else f"{p['default']:g}"
+            w(f"  ocp    {p['name']:12s} {default:<9s} {p['unit']:6s} {p['description']}\n")
         w("\n")
     return 0

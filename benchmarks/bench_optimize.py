@@ -1,0 +1,356 @@
+"""Benchmark of ``winchocp.optimize`` against rockit and plain CasADi Opti (issue 4).
+
+Case 1, ``time`` and ``effort`` (T = 8 s), Mmax = 80, 100 Radau IIA intervals of degree 3,
+piecewise-constant torque, S algebraic, S/ms >= 0 -- the same NLP written three ways:
+
+- winchocp: :mod:`winchocp.collocation` (cached, parameters and bounds as NLP inputs), the
+  uniform first solve (``refine=False``) and the full :func:`~winchocp.optimize.optimize`
+  (structure detection, switching times, refinement, IDAS verification);
+- rockit 0.6.7 ``DirectCollocation(N=100, degree=3, scheme="radau")`` (optional dependency
+  ``rockit-meco``; the initial guess is given as expressions of ``ocp.t``);
+- CasADi ``Opti`` with the collocation equations written by hand.
+
+All three take the DAE functions from ``winchocp.models`` (the same equations).  Reported:
+time to the first answer (build + solve), re-solve time after a parameter change (Mmax 80 ->
+78; Opti and winchocp start from their previous solution, rockit as its solve() does),
+and the optimum each reaches against the independent reference (the analytic two-arc
+optimum; Pontryagin's conditions of the linear-quadratic effort problem).  Then the solve
+time of the uniform winchocp NLP from 50 to 800 intervals.
+
+Run: ``python benchmarks/bench_optimize.py [--quick]``.  Writes
+``benchmarks/results/bench_optimize.json`` next to this file.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+from scipy.linalg import expm
+from scipy.optimize import brentq
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from winchocp import collocation  # noqa: E402
+from winchocp.models import get_model  # noqa: E402
+from winchocp.optimize import optimize  # noqa: E402
+
+N = 100
+DEGREE = 3
+REPEAT = 5
+MMAX = 80.0
+T_EFFORT = 8.0
+IPOPT = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
+         "ipopt.max_iter": 1000}
+
+# -- independent references (case 1, eq. 3.6) -----------------------------------------------
+m, Mb, r, l, g = 20.0, 10.0, 0.25, 20.0, 9.81
+ME = m + Mb / 2
+K, ALPHA, BETA = g * (m / l) / ME, 1 / (r * ME), g * m / ME
+
+
+def ref_time(Mmax: float) -> float:
+    c = ALPHA * Mmax - BETA
+    xs = brentq(lambda x: 2 * c * x + K * x**2 - 2 * g * (l - x), 0.0, l, xtol=1e-15)
+    return math.acosh(1 + K * xs / c) / math.sqrt(K) + math.sqrt(2 * c * xs + K * xs**2) / g
+
+
+def ref_effort(T: float, Mmax: float = MMAX) -> float:
+    A1 = np.zeros((5, 5))
+    A1[0, 1] = 1; A1[1, 0] = K; A1[1, 4] = ALPHA * Mmax - BETA; A1[2, 3] = -K; A1[3, 2] = -1
+    A2 = A1.copy(); A2[1, 4] = -BETA; A2[1, 3] = -ALPHA**2 / 2
+
+    def shoot(ts):
+        def end(lam):
+            zs = expm(A1 * ts) @ np.array([0, 0, lam[0], lam[1], 1.0])
+            return expm(A2 * (T - ts)) @ zs, zs
+        z0, za, zb = end([0, 0])[0], end([1, 0])[0], end([0, 1])[0]
+        lam = np.linalg.solve(np.column_stack([za[:2] - z0[:2], zb[:2] - z0[:2]]),
+                              np.array([l, 0.0]) - z0[:2])
+        return end(lam)[1]
+
+    grid = np.linspace(0.01, 0.9 * T, 200)
+    vals = [-ALPHA * shoot(t)[3] / 2 - Mmax for t in grid]
+    i = int(np.nonzero(np.diff(np.sign(vals)))[0][0])
+    ts = brentq(lambda t: -ALPHA * shoot(t)[3] / 2 - Mmax, grid[i], grid[i + 1], xtol=1e-15)
+    zs = shoot(ts)
+    xg, wg = np.polynomial.legendre.leggauss(40)
+    J = Mmax**2 * ts
+    edges = np.linspace(ts, T, 41)
+    for a, b in zip(edges[:-1], edges[1:]):
+        for ti, wi in zip((a + b) / 2 + (b - a) / 2 * xg, wg):
+            J += wi * (b - a) / 2 * (ALPHA * (expm(A2 * (ti - ts)) @ zs)[3] / 2) ** 2
+    return J
+
+
+# -- the DAE as CasADi functions (shared by rockit and Opti) ---------------------------------
+MODEL = get_model("ex1")
+DAE = MODEL.dae({})
+VALUES, _ = MODEL.resolve({})
+P_NUM = MODEL.p_vector(VALUES, 0)
+I_M = list(DAE.p_names).index("M")
+F_ODE = ca.Function("f", [DAE.x, DAE.z, DAE.p], [DAE.ode])
+F_ALG = ca.Function("g", [DAE.x, DAE.z, DAE.p], [DAE.alg])
+F_TAUT = ca.Function("taut", [DAE.x, DAE.z, DAE.p], [DAE.outputs["taut"]])
+
+
+def p_with(M):
+    return ca.vertcat(*[M if i == I_M else P_NUM[i] for i in range(len(P_NUM))])
+
+
+def guess(T0):
+    return dict(x=lambda t: 20.0 * t / T0, v=20.0 / T0, M=60.0)
+
+
+# -- rockit ----------------------------------------------------------------------------------
+def run_rockit(objective: str, changed: float):
+    from rockit import DirectCollocation, FreeTime, Ocp
+
+    t0 = time.perf_counter()
+    T0 = 3.4 if objective == "time" else T_EFFORT
+    if objective == "time":
+        ocp = Ocp(T=FreeTime(T0))
+    else:
+        ocp = Ocp(T=T_EFFORT)
+    x, v, S, M = ocp.state(), ocp.state(), ocp.algebraic(), ocp.control()
+    Mmax = ocp.parameter()
+    X, P = ca.vertcat(x, v), p_with(M)
+    ode = F_ODE(X, S, P)
+    ocp.set_der(x, ode[0])
+    ocp.set_der(v, ode[1])
+    ocp.add_alg(F_ALG(X, S, P))
+    ocp.subject_to(ocp.at_t0(x) == 0)
+    ocp.subject_to(ocp.at_t0(v) == 0)
+    ocp.subject_to(ocp.at_tf(x) == l)
+    ocp.subject_to(ocp.at_tf(v) == 0)
+    ocp.subject_to(-Mmax <= (M <= Mmax))
+    ocp.subject_to(F_TAUT(X, S, P) >= 0)
+    ocp.subject_to(0 <= (x <= l))
+    ocp.add_objective(ocp.T if objective == "time" else ocp.integral(M**2))
+    ocp.set_value(Mmax, MMAX)
+    # rockit 0.6.7: give the guess as expressions of ocp.t (a numpy array fails)
+    ocp.set_initial(x, l * ocp.t / T0)
+    ocp.set_initial(v, l / T0)
+    ocp.set_initial(S, 100.0)
+    ocp.set_initial(M, 60.0)
+    ocp.solver("ipopt", dict(IPOPT, expand=True))
+    ocp.method(DirectCollocation(N=N, degree=DEGREE, scheme="radau"))
+    sol = ocp.solve()
+    first = time.perf_counter() - t0
+    val = sol.value(ocp.objective)
+    ocp.set_value(Mmax, changed)   # re-solve with a changed parameter
+    times = []
+    for _ in range(REPEAT):
+        t0 = time.perf_counter()
+        sol2 = ocp.solve()
+        times.append(time.perf_counter() - t0)
+    resolve = float(np.median(times))
+    val2 = sol2.value(ocp.objective)
+    return first, resolve, val, val2
+
+
+# -- plain Opti --------------------------------------------------------------------------------
+def run_opti(objective: str, changed: float):
+    t0 = time.perf_counter()
+    tau = np.array([0.0] + list(ca.collocation_points(DEGREE, "radau")))
+    C = collocation.radau(DEGREE)[1]
+    opti = ca.Opti()
+    Mmax, Tfix = opti.parameter(), opti.parameter()
+    X = opti.variable(2, N * DEGREE + 1)
+    S = opti.variable(1, N * DEGREE)
+    U = opti.variable(1, N)
+    T = opti.variable() if objective == "time" else Tfix
+    h = T / N
+    cost = 0
+    for k in range(N):
+        Xk = X[:, k * DEGREE: k * DEGREE + DEGREE + 1]
+        P = p_with(U[k])
+        for j in range(1, DEGREE + 1):
+            xp = ca.mtimes(Xk, C[:, j])
+            xj, Sj = Xk[:, j], S[k * DEGREE + j - 1]
+            opti.subject_to(xp == h * F_ODE(xj, Sj, P))
+            opti.subject_to(F_ALG(xj, Sj, P) == 0)
+            opti.subject_to(F_TAUT(xj, Sj, P) >= 0)
+        cost += h * U[k] ** 2
+    opti.subject_to(X[:, 0] == 0)
+    opti.subject_to(X[0, -1] == l)
+    opti.subject_to(X[1, -1] == 0)
+    opti.subject_to(opti.bounded(-Mmax, U, Mmax))
+    opti.subject_to(opti.bounded(0, X[0, :], l))
+    if objective == "time":
+        opti.subject_to(T >= 0.1)
+    opti.minimize(T if objective == "time" else cost)
+    T0 = 3.4 if objective == "time" else T_EFFORT
+    tt = np.linspace(0, T0, N * DEGREE + 1)
+    opti.set_initial(X, np.vstack([l * tt / T0, np.full_like(tt, l / T0)]))
+    opti.set_initial(S, 100.0)
+    opti.set_initial(U, 60.0)
+    if objective == "time":
+        opti.set_initial(T, T0)
+    opti.set_value(Mmax, MMAX)
+    opti.set_value(Tfix, T_EFFORT)
+    opti.solver("ipopt", dict(IPOPT, expand=True))
+    sol = opti.solve()
+    first = time.perf_counter() - t0
+    val = sol.value(T if objective == "time" else cost)
+    start = sol.value_variables()
+    opti.set_value(Mmax, changed)
+    times = []
+    for _ in range(REPEAT):
+        opti.set_initial(start)
+        t0 = time.perf_counter()
+        sol2 = opti.solve()
+        times.append(time.perf_counter() - t0)
+    resolve = float(np.median(times))
+    val2 = sol2.value(T if objective == "time" else cost)
+    return first, resolve, val, val2
+
+
+# -- winchocp ------------------------------------------------------------------------------------
+def run_winchocp(objective: str, changed: float):
+    from winchocp.optimize import _setup
+
+    collocation.clear_cache()
+    params = {} if objective == "time" else {"T": T_EFFORT}
+    t0 = time.perf_counter()
+    res = optimize("ex1", objective, params=params, intervals=N, degree=DEGREE, refine=False,
+                   verify_result=False)
+    first = time.perf_counter() - t0
+    # re-solve the cached NLP with a changed number, from the previous solution
+    arcs = [collocation.Arc(0, N, "free")]
+    tr = collocation.transcription("ex1", MODEL.option_key({}), objective, arcs, DEGREE)
+    new = {"Mmax": changed}
+    pr = _setup("ex1", objective, {**params, **new}, None)
+    fr = [np.full(N, 1.0 / N)]
+    prob = pr.prob()
+    base = _setup("ex1", objective, params, None).prob()
+    sol0 = tr.solve(base, fr, tr.initial(_grid_guess(res), [res.T], fr, base))
+    tr.warm_solver    # built once, like the NLP (not part of a re-solve)
+    times = []
+    for _ in range(REPEAT):
+        t0 = time.perf_counter()
+        sol = tr.solve(prob, fr, sol0.w, warm=sol0)     # primal-dual warm start
+        times.append(time.perf_counter() - t0)
+    resolve = float(np.median(times))
+    # the full method: structure, switching times, refinement and IDAS verification
+    collocation.clear_cache()
+    t0 = time.perf_counter()
+    full = optimize("ex1", objective, params=params, intervals=N, degree=DEGREE)
+    full_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    optimize("ex1", objective, params=params, intervals=N, degree=DEGREE)
+    full_again = time.perf_counter() - t0
+    lin = None
+    if objective == "effort":
+        t0 = time.perf_counter()
+        lin_res = optimize("ex1", objective, params=params, intervals=N, degree=DEGREE,
+                           control="linear")
+        lin = (time.perf_counter() - t0, lin_res)
+    return first, resolve, res.objective_value, sol.objective, full, full_s, full_again, lin
+
+
+def _grid_guess(res):
+    def f(t):
+        t = np.asarray(t, float)
+        return tuple(np.interp(t, res.t, a) for a in (res.x, res.v, res.S, res.M))
+    return f
+
+
+def scaling(sizes):
+    """Uniform piecewise-constant NLP of case 1 ``time`` expanded to SX: build, solve from
+    the simulated guess, and re-solve (Mmax 78) from that optimum, for each mesh size.
+    (optimize() itself keeps meshes above EXPAND_LIMIT intervals as mapped MX graphs, which
+    build in constant time but evaluate about twice as slowly.)"""
+    from winchocp.optimize import _setup, _simulated_guess
+
+    pr = _setup("ex1", "time", {}, None)
+    pr78 = _setup("ex1", "time", {"Mmax": 78.0}, None)
+    g = _simulated_guess(pr)
+    rows = []
+    for n in sizes:
+        collocation.clear_cache()
+        arcs = [collocation.Arc(0, n, "free")]
+        tr = collocation.Transcription("ex1", pr.option_key, "time", arcs, DEGREE, expand=True)
+        fr = [np.full(n, 1.0 / n)]
+        prob = pr.prob()
+        sol = tr.solve(prob, fr, tr.initial(g, [g.t[-1]], fr, prob))
+        sol2 = tr.solve(pr78.prob(), fr, sol.w)
+        rows.append(dict(intervals=n, build_s=tr.build_s, expanded=tr.expanded,
+                         solve_s=sol.solve_s, iterations=sol.iterations, T=sol.T,
+                         resolve_s=sol2.solve_s, resolve_iterations=sol2.iterations))
+    return rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="skip rockit and the 800-interval run")
+    args = ap.parse_args(argv)
+    refs = {"time": (ref_time(MMAX), ref_time(78.0)),
+            "effort": (ref_effort(T_EFFORT), ref_effort(T_EFFORT, 78.0))}
+    changed = {"time": 78.0, "effort": 78.0}
+    out = {"N": N, "degree": DEGREE, "references": refs, "runs": []}
+    try:
+        import rockit  # noqa: F401
+        have_rockit = not args.quick
+    except ImportError:
+        have_rockit = False
+    print(f"case ex1, {N} Radau intervals of degree {DEGREE}, piecewise-constant torque; "
+          f"references: T* = {refs['time'][0]:.12g} s, J*(T=8) = {refs['effort'][0]:.12g}")
+    hdr = f"{'objective':8} {'tool':22} {'first s':>8} {'re-solve s':>10} {'optimum':>16} {'rel. error':>10}"
+    print(hdr)
+    print("-" * len(hdr))
+    for objective in ("time", "effort"):
+        ref = refs[objective][0]
+        w = run_winchocp(objective, changed[objective])
+        first, resolve, val, val2, full, full_s, full_again, lin = w
+        rows = [("winchocp (uniform)", first, resolve, val)]
+        rows.append(("winchocp optimize()", full_s, full_again, full.objective_value))
+        if lin is not None:
+            rows.append(("winchocp ... linear M", lin[0], math.nan, lin[1].objective_value))
+        rows.append(("CasADi Opti", *run_opti(objective, changed[objective])[:3]))
+        if have_rockit:
+            rk = run_rockit(objective, changed[objective])
+            rows.append(("rockit DirectColloc.", rk[0], rk[1], rk[2]))
+        for name, a, b, v in rows:
+            err = abs(v - ref) / ref
+            print(f"{objective:8} {name:22} {a:8.3f} {b:10.3f} {v:16.12g} {err:10.2e}")
+            out["runs"].append(dict(objective=objective, tool=name, first_s=a, resolve_s=b,
+                                    optimum=v, rel_error=err))
+        out["runs"][-len(rows) + 1]["note"] = ("full method; re-solve column = the same call "
+                                               "again (cached NLPs)")
+        out["runs"][-len(rows)]["note"] = "re-solve: median of %d, primal-dual warm start" % REPEAT
+        if objective == "time":
+            print(f"{'':8} winchocp optimize(): switching time {full.switching_times}, "
+                  f"verification {full.verification.to_dict()}")
+    sizes = [50, 100, 200, 400] + ([] if args.quick else [800])
+    print("\nuniform winchocp NLP (time), solve time against mesh size:")
+    print(f"{'intervals':>9} {'SX':>3} {'build s':>8} {'solve s':>8} {'iters':>6} {'ms/iter':>8} "
+          f"{'re-solve s':>10} {'iters':>6} {'us/iter/interval':>17}")
+    sc = scaling(sizes)
+    for row in sc:
+        per = row["solve_s"] / row["iterations"]
+        print(f"{row['intervals']:9d} {'yes' if row['expanded'] else 'no':>3} {row['build_s']:8.3f} "
+              f"{row['solve_s']:8.3f} {row['iterations']:6d} {1000 * per:8.2f} "
+              f"{row['resolve_s']:10.3f} {row['resolve_iterations']:6d} {1e6 * per / row['intervals']:17.1f}")
+    out["scaling"] = sc
+    n0, n1 = sc[0], sc[-1]
+    growth = (n1["solve_s"] / n0["solve_s"]) / (n1["intervals"] / n0["intervals"])
+    growth_it = ((n1["solve_s"] / n1["iterations"]) / (n0["solve_s"] / n0["iterations"])) / (
+        n1["intervals"] / n0["intervals"])
+    print(f"growth {n0['intervals']} -> {n1['intervals']} intervals relative to linear: solve time "
+          f"{growth:.2f}, time per IPOPT iteration {growth_it:.2f}")
+    out["growth_relative_to_linear"] = {"solve": growth, "per_iteration": growth_it}
+    res_dir = Path(__file__).resolve().parent / "results"
+    res_dir.mkdir(exist_ok=True)
+    (res_dir / "bench_optimize.json").write_text(json.dumps(out, indent=2, default=float) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,267 @@
+"""Optimal hoisting (issue 4): collocation on the DAE, structure detection, verification.
+
+The reference optima are derived here independently of the package, from the paper's case-1
+equation (3.6), (m + Mb/2) r a = M - r ms g with ms = m (1 - x/l), and the taut-rope
+condition S/ms = a + g >= 0:
+
+- time: full torque, then the hanging rope falls freely (S = 0, a = -g) -- a 1-D root;
+- time with v_max: full torque, cruise at v_max, free fall -- closed form;
+- effort: Pontryagin's conditions of the linear-quadratic problem with the torque bound,
+  solved with matrix exponentials and a 1-D root in the junction time.
+"""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+from scipy.optimize import brentq
+
+from winchocp.errors import InfeasibleError, ParameterError
+from winchocp.optimize import optimize
+
+# paper data of case 1 (Fig. 3) and the default torque bound
+m, Mb, r, l, g, MMAX = 20.0, 10.0, 0.25, 20.0, 9.81, 80.0
+ME = m + Mb / 2                    # effective mass of eq. (3.6)
+K = g * (m / l) / ME               # x'' = C + K x at constant torque
+ALPHA = 1.0 / (r * ME)             # da/dM
+BETA = g * m / ME                  # gravity term at x = 0
+
+
+def _full_torque_arc(M: float):
+    """x'' = c + K x from rest: v^2 = 2 c x + K x^2, x(t) = c/K (cosh(sqrt(K) t) - 1)."""
+    c = ALPHA * M - BETA
+    return c
+
+
+def reference_time(Mmax: float = MMAX) -> tuple[float, float]:
+    """(T*, switching time) of case 1 at the torque bound Mmax (see module docstring)."""
+    c = _full_torque_arc(Mmax)
+    # switch where the free-fall braking distance v^2/(2g) reaches the rope end
+    xs = brentq(lambda x: 2 * c * x + K * x**2 - 2 * g * (l - x), 0.0, l, xtol=1e-15, rtol=1e-15)
+    t1 = math.acosh(1 + K * xs / c) / math.sqrt(K)
+    v1 = math.sqrt(2 * c * xs + K * xs**2)
+    # braking at a = -g needs M = -r g (mb + Mb/2): within the bound for every x
+    assert r * g * (m + Mb / 2) < Mmax
+    return t1 + v1 / g, t1
+
+
+def reference_time_vmax(v_max: float, Mmax: float = MMAX) -> float:
+    c = _full_torque_arc(Mmax)
+    x1 = (-c + math.sqrt(c * c + K * v_max**2)) / K          # 2 c x + K x^2 = v_max^2
+    t1 = math.acosh(1 + K * x1 / c) / math.sqrt(K)
+    x3 = v_max**2 / (2 * g)
+    return t1 + (l - x1 - x3) / v_max + v_max / g
+
+
+def reference_effort(T: float, Mmax: float = MMAX) -> tuple[float, float]:
+    """(min integral of M^2, junction time) for case 1: M = Mmax on [0, ts], then
+    M = -ALPHA lambda_v / 2 (interior), costates lambda_x' = -K lambda_v, lambda_v' = -lambda_x."""
+    A1 = np.zeros((5, 5))   # z = (x, v, lambda_x, lambda_v, 1)
+    A1[0, 1] = 1; A1[1, 0] = K; A1[1, 4] = ALPHA * Mmax - BETA; A1[2, 3] = -K; A1[3, 2] = -1
+    A2 = A1.copy()
+    A2[1, 4] = -BETA; A2[1, 3] = -ALPHA**2 / 2
+
+    def shoot(ts):
+        def end(lam):
+            zs = expm(A1 * ts) @ np.array([0.0, 0.0, lam[0], lam[1], 1.0])
+            return expm(A2 * (T - ts)) @ zs, zs
+        z0, _ = end([0, 0])
+        za, _ = end([1, 0])
+        zb, _ = end([0, 1])
+        J = np.column_stack([za[:2] - z0[:2], zb[:2] - z0[:2]])
+        lam = np.linalg.solve(J, np.array([l, 0.0]) - z0[:2])
+        return end(lam)[1]
+
+    def junction(ts):      # the interior torque meets the bound continuously
+        return -ALPHA * shoot(ts)[3] / 2 - Mmax
+
+    grid = np.linspace(0.01, 0.9 * T, 200)
+    vals = [junction(t) for t in grid]
+    i = int(np.nonzero(np.diff(np.sign(vals)))[0][0])
+    ts = brentq(junction, grid[i], grid[i + 1], xtol=1e-15)
+    zs = shoot(ts)
+    xg, wg = np.polynomial.legendre.leggauss(40)
+    cost = Mmax**2 * ts
+    edges = np.linspace(ts, T, 41)
+    for a, b in zip(edges[:-1], edges[1:]):
+        for ti, wi in zip((a + b) / 2 + (b - a) / 2 * xg, wg):
+            M = -ALPHA * (expm(A2 * (ti - ts)) @ zs)[3] / 2
+            cost += wi * (b - a) / 2 * M * M
+    # the reference is valid only if the constraints it ignores are inactive along it
+    ts_chk = np.linspace(ts, T, 400)
+    Z = np.array([expm(A2 * (t - ts)) @ zs for t in ts_chk])
+    M = -ALPHA * Z[:, 3] / 2
+    assert np.all(np.abs(M) <= Mmax + 1e-9) and np.all(Z[:, 0] <= l + 1e-7)
+    assert np.all(ALPHA * M - BETA + K * Z[:, 0] + g > 0)      # taut rope
+    return cost, ts
+
+
+def _check_verified(res, tol=1e-6):
+    ver = res.verification
+    assert res.status == "optimal", res.message
+    assert ver.x_error < tol and ver.v_error < tol and ver.max_path_violation < tol, ver
+
+
+# ---------------------------------------------------------------------------------------
+def test_time_case1_equals_the_true_optimum():
+    T_ref, ts_ref = reference_time()
+    res = optimize("ex1", "time")
+    assert abs(res.T - T_ref) / T_ref < 1e-6
+    assert res.converged
+    assert [a[0] for a in res.arcs] == ["upper", "taut"]
+    assert len(res.switching_times) == 1
+    assert abs(res.switching_times[0] - ts_ref) < 1e-6
+    _check_verified(res)
+    # the braking arc is the S = 0 arc: the hanging rope falls freely
+    t = np.linspace(ts_ref + 1e-3, res.T - 1e-3, 50)
+    assert np.max(np.abs(res.sample("taut", t))) < 1e-6
+    assert np.max(np.abs(res.sample("S", t))) < 1e-4
+
+
+def test_time_with_speed_bound_has_a_cruise_arc():
+    v_max = 8.0
+    T_ref = reference_time_vmax(v_max)
+    res = optimize("ex1", "time", params={"v_max": v_max})
+    assert [a[0] for a in res.arcs] == ["upper", "speed", "taut"]
+    assert abs(res.T - T_ref) / T_ref < 1e-6
+    _check_verified(res)
+
+
+def test_effort_case1_T15_matches_the_optimality_conditions():
+    J_ref, ts_ref = reference_effort(15.0)
+    res = optimize("ex1", "effort", params={"T": 15.0})       # piecewise-constant torque
+    assert res.status == "optimal" and res.T == 15.0
+    assert abs(res.objective_value - J_ref) / J_ref < 1e-5
+    assert res.objective_value >= J_ref * (1 - 1e-9)         # a restricted control class
+    # the torque is at its bound until the junction of the reference
+    assert np.all(res.sample("M", np.linspace(0.0, 0.95 * ts_ref, 20)) > MMAX - 1e-4)
+    lin = optimize("ex1", "effort", params={"T": 15.0}, control="linear", verify_result=False)
+    assert abs(lin.objective_value - J_ref) / J_ref < 1e-7
+
+
+@pytest.mark.parametrize("case", ["ex1", "ex2", "ex3", "ex4"])
+@pytest.mark.parametrize("objective", ["time", "effort"])
+def test_every_case_solves_from_paper_data(case, objective):
+    res = optimize(case, objective)
+    _check_verified(res)
+    assert res.converged, res.message
+    assert res.T > 0 and np.isfinite(res.objective_value)
+    assert np.all(np.abs(res.M) <= MMAX + 1e-6)
+    assert np.min(res.taut) > -1e-7
+    assert abs(res.x[-1] - res.params["target"]) < 1e-9 and abs(res.v[-1]) < 1e-9
+    # the sampler reproduces the grid
+    i = np.arange(1, res.t.size, 7)
+    assert np.allclose(res.sample("x", res.t[i]), res.x[i], atol=1e-9)
+    # the JSON fields, exactly as the issue lists them
+    d = json.loads(res.to_json())
+    assert list(d) == ["case", "objective", "status", "T", "objective_value", "iterations",
+                       "solve_s", "switching_times", "mesh", "verification"]
+    assert set(d["mesh"]) == {"intervals", "degree", "refinements"}
+    assert set(d["verification"]) == {"x_error", "v_error", "max_path_violation"}
+
+
+def test_convergence_rates_with_mesh_size():
+    """Uniform piecewise-constant meshes: T converges at first order (the switch and the
+    S = 0 arc fall between nodes), the effort objective at second order; the structured
+    re-solve then takes over (errors at round-off level with 10 intervals per arc)."""
+    T_ref, _ = reference_time()
+    J_ref, _ = reference_effort(8.0)
+    Ns = [25, 50, 100, 200]
+    eT, eJ = [], []
+    for N in Ns:
+        eT.append(optimize("ex1", "time", intervals=N, refine=False, verify_result=False).T - T_ref)
+        eJ.append(optimize("ex1", "effort", params={"T": 8.0}, intervals=N, refine=False,
+                           verify_result=False).objective_value - J_ref)
+    eT, eJ = np.array(eT), np.array(eJ)
+    assert np.all(eT > 0) and np.all(eJ > 0)      # restricted control, constraint at nodes
+    rate_T = np.polyfit(np.log(Ns), np.log(eT), 1)[0]
+    rate_J = np.polyfit(np.log(Ns), np.log(eJ), 1)[0]
+    assert -1.25 < rate_T < -0.8, rate_T
+    assert -2.3 < rate_J < -1.7, rate_J
+    refined = optimize("ex1", "time", intervals=25, verify_result=False)
+    assert abs(refined.T - T_ref) / T_ref < 1e-8 < eT[-1] / T_ref
+
+
+def test_two_phase_case2_switches_where_the_rope_leaves_the_ground():
+    res = optimize("ex2", "time")
+    l2, h = res.params["l"], res.params["h"]
+    assert len(res.mode_switch_times) == 1
+    ts = res.mode_switch_times[0]
+    assert abs(res.sample("x", [ts])[0] - (l2 - h)) < 1e-9
+    modes = [a[1] for a in res.arcs]
+    assert modes[0] == 0 and modes[-1] == 1 and modes == sorted(modes)
+    assert np.all(res.x[res.mode == 0] <= l2 - h + 1e-9)
+
+
+def test_case4_time_dependence_with_free_final_time():
+    res = optimize("ex4", "time")
+    p = res.params
+    assert np.allclose(res.r, p["r0"] + p["alpha"] * res.t, atol=1e-12)
+    _check_verified(res)     # the re-simulation runs on the true time axis
+
+
+def test_peak_is_the_inverse_of_time():
+    res = optimize("ex3", "peak", params={"T": 6.0})
+    _check_verified(res)
+    P = res.objective_value
+    assert P < MMAX and np.max(np.abs(res.M)) <= P + 1e-6
+    back = optimize("ex3", "time", params={"Mmax": P}, verify_result=False)
+    assert abs(back.T - 6.0) < 1e-6
+
+
+def test_nlp_is_built_once_and_reused():
+    from winchocp import collocation
+
+    optimize("ex1", "time", verify_result=False)
+    n0 = collocation.cache_info()["entries"]
+    res = optimize("ex1", "time", params={"Mmax": 75.0, "taut_margin": 0.5}, verify_result=False)
+    assert collocation.cache_info()["entries"] == n0      # new numbers, same NLPs
+    assert res.T > reference_time()[0] and res.status == "optimal"
+    assert abs(res.T - reference_time_margin(75.0, 0.5)) < 1e-6
+
+
+def reference_time_margin(Mmax: float, margin: float) -> float:
+    """As reference_time, braking at a = margin - g."""
+    c = _full_torque_arc(Mmax)
+    dec = g - margin
+    xs = brentq(lambda x: 2 * c * x + K * x**2 - 2 * dec * (l - x), 0.0, l, xtol=1e-15)
+    return math.acosh(1 + K * xs / c) / math.sqrt(K) + math.sqrt(2 * c * xs + K * xs**2) / dec
+
+
+def test_infeasible_requests_are_explained():
+    with pytest.raises(InfeasibleError, match="hold the rope"):
+        optimize("ex1", "time", params={"Mmax": m * g * r})          # exactly m g r
+    with pytest.raises(InfeasibleError, match="minimum hoisting time 3.3344"):
+        optimize("ex1", "effort", params={"T": 3.0})
+    with pytest.raises(ParameterError, match="outside the rope"):
+        optimize("ex1", "time", params={"target": 20.5})
+    with pytest.raises(ParameterError, match="outside the rope"):
+        optimize("ex1", "time", params={"target": -1})
+    with pytest.raises(InfeasibleError, match="deceleration"):
+        optimize("ex1", "time", params={"taut_margin": 9.81})
+    with pytest.raises(ParameterError):
+        optimize("ex1", "time", params={"T": 5.0})
+    with pytest.raises(ParameterError, match="did you mean 'Mmax'"):
+        optimize("ex1", "time", params={"Mmaxx": 70})
+    with pytest.raises(ParameterError):
+        optimize("ex1", "time", params={"Mmax": -1})
+
+
+def test_cli_json_and_exit_codes(capsys, tmp_path):
+    from winchocp.cli import main
+
+    assert main(["optimize", "ex1", "--objective", "time", "--json", "--out", str(tmp_path),
+                 "--plot"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["case"] == "ex1" and out["status"] == "optimal"
+    assert abs(out["T"] - reference_time()[0]) < 1e-6
+    assert (tmp_path / "optimal_ex1_time.png").stat().st_size > 10000
+    full = json.loads((tmp_path / "optimal_ex1_time.json").read_text())
+    assert full["arcs"][1]["kind"] == "taut" and len(full["t"]) == len(full["M"])
+    assert main(["optimize", "ex1", "--set", "Mmax=40"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Mmax" in err
+    assert main(["optimize", "ex1", "--objective", "effort", "--set", "T=2"]) == 2

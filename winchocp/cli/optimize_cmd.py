@@ -1,0 +1,67 @@
+"""``winchocp optimize``: time-optimal, minimum-effort and minimum-peak hoisting profiles."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..errors import ParameterError
+from . import add_set_argument, emit_json, parse_sets
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "optimize", help="optimal torque profile (direct collocation + IPOPT)",
+        description="Solve an optimal hoisting problem on the case's DAE: 'time' (min T), "
+        "'effort' (min integral of M^2 over a fixed T) or 'peak' (min max |M| over a fixed T), "
+        "with |M| <= Mmax, S/ms >= taut_margin and 0 <= x <= l.  Problem parameters Mmax, T, "
+        "target, taut_margin, v_max, dM_max are given with --set like model parameters.  The "
+        "arc structure is detected, the switching times are solved for, the mesh is refined, "
+        "and the optimal control is re-simulated with IDAS.")
+    p.add_argument("case", help="ex1, ex2, ex3, ex4 (or an alias)")
+    p.add_argument("--objective", choices=("time", "effort", "peak"), default="time",
+                   help="what to minimise (default time)")
+    add_set_argument(p)
+    p.add_argument("--intervals", type=int, default=100,
+                   help="collocation intervals of the first, uniform mesh (default 100)")
+    p.add_argument("--degree", type=int, default=3, help="Radau IIA degree (default 3)")
+    p.add_argument("--control", choices=("constant", "linear"), default="constant",
+                   help="torque on interior arcs: piecewise constant (default) or continuous "
+                   "piecewise linear")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--out", type=Path, default=None,
+                   help="folder for optimal_CASE_OBJECTIVE.json (with the trajectory) and the "
+                   "figure of --plot")
+    p.add_argument("--plot", action="store_true",
+                   help="write optimal_CASE_OBJECTIVE.png (M, x, v, S against t) to --out (default .)")
+    p.set_defaults(func=run_optimize)
+
+
+def run_optimize(args) -> int:
+    import json
+
+    from ..fileio import write_atomic
+    from ..optimize import optimize
+    from ..plotting_optimal import plot_optimal
+
+    if args.intervals < 2:
+        raise ParameterError("--intervals", f"{args.intervals} is too few", "an integer >= 2")
+    if not 1 <= args.degree <= 9:
+        raise ParameterError("--degree", f"{args.degree} is not a collocation degree", "1 .. 9")
+    res = optimize(args.case, args.objective, params=parse_sets(args.sets),
+                   intervals=args.intervals, degree=args.degree, control=args.control)
+    stem = f"optimal_{res.case}_{res.objective}"
+    written = []
+    if args.out is not None:
+        written.append(write_atomic(args.out / f"{stem}.json",
+                                    json.dumps(res.to_dict(trajectory=True), indent=2) + "\n"))
+    if args.plot:
+        written.append(plot_optimal(res, (args.out or Path(".")) / f"{stem}.png"))
+    if args.json:
+        emit_json(res.to_dict())
+        for path in written:
+            print(f"wrote {path}", file=sys.stderr)
+    else:
+        print(res.summary())
+        for path in written:
+            print(f"wrote {path}")
+    return 0 if res.status == "optimal" else 1

@@ -1,0 +1,707 @@
+"""Direct collocation (Radau IIA) of the winch DAEs for optimal control.
+
+The transcription is built from the model's own symbolic DAE (``dae.ode`` and ``dae.alg``):
+no equation of motion is restated here.  The torque ``M`` is put into the ``M`` slot of the
+DAE parameter vector, and the rope tension ``S`` is an algebraic unknown at every Radau
+collocation point (and at the start of every interval, where the interval's control begins
+to act, so that the taut-rope constraint is also imposed at the jump of a piecewise-constant
+torque).
+
+A problem is a sequence of *arcs*.  Each arc has a model mode (case ``ex2``: 0 ground,
+1 hanging), a number of collocation intervals, a free duration and a *kind* that says how
+the torque is represented on it:
+
+``free``   piecewise constant, one decision variable per interval (the default);
+``upper``  ``M = +Mb`` and ``lower`` ``M = -Mb`` (bang arcs; ``Mb`` is ``Mmax``, or the
+           peak variable for the ``peak`` objective);
+``taut``   a boundary arc of the path constraint: ``M`` is an algebraic unknown at every
+           point, fixed by ``S/ms = taut_margin`` (index 1: the tension depends on ``M``);
+``speed``  a boundary arc of the speed bound: ``M`` algebraic, fixed by ``a = 0``.
+
+A uniform single-arc problem (one ``free`` arc per mode) is the first solve; once its arc
+structure is detected, the arcs become separate phases whose durations, i.e. the switching
+times, are decision variables (see :mod:`winchocp.optimize`).
+
+Everything that is a number of the problem -- physical parameters, ``Mmax``, the mesh
+distribution inside each arc, ``taut_margin``, ``target``, ``T``, ``v_max``, ``dM_max`` -- is
+an NLP parameter or a bound given at solve time, so one :class:`Transcription` (cached by
+case, option set, objective, arc structure and degree) serves every such value.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any, Mapping, Sequence
+
+import casadi as ca
+import numpy as np
+
+from .models import get_model
+
+KINDS = ("free", "linear", "upper", "lower", "taut", "speed")
+#: Meshes up to this many intervals are expanded to SX before IPOPT sees them.
+EXPAND_LIMIT = 400
+OBJECTIVES = ("time", "effort", "peak")
+
+#: IPOPT options used for every solve (tolerances are those the refinement relies on).
+IPOPT_OPTIONS = {
+    "ipopt.tol": 1e-10,
+    "ipopt.constr_viol_tol": 1e-10,
+    "ipopt.acceptable_tol": 1e-7,
+    "ipopt.acceptable_iter": 5,
+    "ipopt.max_iter": 500,
+    "ipopt.mu_strategy": "adaptive",
+    # MUMPS' automatic column permutation/scaling (7) stalls for minutes on the square KKT
+    # systems of long bang/boundary arcs (>= ~250 intervals per arc); plain scaling is fine
+    "ipopt.mumps_permuting_scaling": 0,
+    "ipopt.print_level": 0,
+    "ipopt.sb": "yes",
+    "print_time": False,
+}
+
+
+#: Extra IPOPT options of a warm-started re-solve of the same NLP.
+WARM_OPTIONS = {
+    "ipopt.warm_start_init_point": "yes",
+    "ipopt.warm_start_bound_push": 1e-6,
+    "ipopt.warm_start_bound_frac": 1e-9,
+    "ipopt.warm_start_slack_bound_push": 1e-9,
+    "ipopt.warm_start_slack_bound_frac": 1e-9,
+    "ipopt.warm_start_mult_bound_push": 1e-6,
+    "ipopt.mu_init": 1e-4,
+}
+
+
+@dataclass(frozen=True)
+class Arc:
+    """One arc of the transcription: model ``mode``, number of ``intervals``, torque ``kind``."""
+
+    mode: int
+    intervals: int
+    kind: str = "free"
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise ValueError(f"arc kind {self.kind!r} not in {KINDS}")
+        if self.intervals < 1:
+            raise ValueError("an arc needs at least one interval")
+
+    @property
+    def algebraic_control(self) -> bool:
+        return self.kind in ("taut", "speed")
+
+
+@lru_cache(maxsize=None)
+def radau(degree: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Radau IIA nodes ``tau`` (with 0 prepended), derivative matrix, quadrature weights.
+
+    ``C[i, j]`` is the derivative at ``tau[j]`` of the Lagrange polynomial of node ``i``
+    (``j = 1..d`` are the collocation points); ``B[j-1]`` integrates over [0, 1].
+    """
+    tau = np.array([0.0] + list(ca.collocation_points(degree, "radau")))
+    d = degree
+    C = np.zeros((d + 1, d + 1))
+    B = np.zeros(d)
+    for i in range(d + 1):
+        coeff = np.array([1.0])
+        for k in range(d + 1):
+            if k != i:
+                coeff = np.convolve(coeff, [1.0, -tau[k]]) / (tau[i] - tau[k])
+        pder = np.polyder(coeff)
+        C[i, :] = np.polyval(pder, tau)
+        if i > 0:
+            B[i - 1] = np.polyval(np.polyint(coeff), 1.0)
+    return tau, C, B
+
+
+def lagrange_matrix(tau: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Matrix L with ``L[q, i]`` = Lagrange polynomial of node ``tau[i]`` at ``s[q]``."""
+    s = np.atleast_1d(np.asarray(s, float))
+    L = np.ones((s.size, tau.size))
+    for i in range(tau.size):
+        for k in range(tau.size):
+            if k != i:
+                L[:, i] *= (s - tau[k]) / (tau[i] - tau[k])
+    return L
+
+
+# ---------------------------------------------------------------------------------------
+# point functions built from the model's DAE
+# ---------------------------------------------------------------------------------------
+class DaeFunctions:
+    """CasADi functions of one DAE (one case and option set) with the torque as an input."""
+
+    def __init__(self, model, options: Mapping[str, Any]):
+        self.model = model
+        self.dae = dae = model.dae(options)
+        names = list(dae.p_names)
+        self.i_M = names.index("M")
+        self.n_phys = len(model.physical)
+        t, x, z = dae.t, dae.x, dae.z
+        p = dae.p
+        outs = dae.outputs
+        self.has_guard = dae.mode_guard is not None
+        self.time_dependent = any(ca.depends_on(e, t) for e in (dae.ode, dae.alg, outs["taut"]))
+        guard = dae.mode_guard if self.has_guard else ca.SX(0)
+        # one point: (t, x, S, p) -> ode, alg, taut, a, guard   (p includes M and mode)
+        self.point = ca.Function("point", [t, x, z, p],
+                                 [dae.ode, dae.alg, outs["taut"], outs["a"], guard],
+                                 ["t", "x", "z", "p"], ["ode", "alg", "taut", "a", "guard"])
+        self.outputs = dae.output_function
+        self.tension = dae.tension_function
+        self.names = dae.output_names
+
+    def p_matrix(self, phys: ca.SX, M_row: ca.SX, mode: int, count: int) -> ca.SX:
+        """Parameter columns for ``count`` points: physical values, torque row, mode."""
+        before = phys[: self.i_M]
+        after = phys[self.i_M + 1: self.n_phys]
+        rows = []
+        if before.numel():
+            rows.append(ca.repmat(before, 1, count))
+        rows.append(M_row if M_row.shape[1] == count else ca.repmat(M_row, 1, count))
+        if after.numel():
+            rows.append(ca.repmat(after, 1, count))
+        rows.append(ca.DM.ones(1, count) * float(mode))
+        return ca.vertcat(*rows)
+
+
+@lru_cache(maxsize=None)
+def dae_functions(case: str, option_key: tuple) -> DaeFunctions:
+    model = get_model(case)
+    return DaeFunctions(model, dict(option_key))
+
+
+# ---------------------------------------------------------------------------------------
+# the transcription
+# ---------------------------------------------------------------------------------------
+@lru_cache(maxsize=None)
+def interval_function(case: str, option_key: tuple, degree: int, mode: int) -> ca.Function:
+    """The equations of one collocation interval as an SX function (mapped over a mesh).
+
+    Inputs: start state ``xs`` (2), states at the Radau points ``Xc`` (2 x d), tensions
+    ``Sc`` (1 x d) and ``S0`` (interval start), torques ``Mc`` (1 x d) and ``M0``, start
+    time ``t0``, step ``h``, physical parameters ``phys``.  Outputs: collocation residuals
+    (2 x d), algebraic residuals at the points and the start, S/ms there, acceleration there,
+    and the mode guard at the points.
+    """
+    F = dae_functions(case, option_key)
+    tau, C, _ = radau(degree)
+    d = degree
+    sx = ca.SX.sym
+    xs, Xc, Sc, S0 = sx("xs", 2), sx("Xc", 2, d), sx("Sc", 1, d), sx("S0")
+    Mc, M0, t0, h, phys = sx("Mc", 1, d), sx("M0"), sx("t0"), sx("h"), sx("phys", F.n_phys)
+    tc = t0 + h * ca.DM(tau[1:]).T
+    pc = F.p_matrix(phys, Mc, mode, d)
+    p0 = F.p_matrix(phys, M0, mode, 1)
+    ode_c, alg_c, taut_c, a_c, guard_c = F.point.map(d)(tc, Xc, Sc, pc)
+    _, alg_0, taut_0, a_0, _ = F.point(t0, xs, S0, p0)
+    coll = ca.mtimes(ca.horzcat(xs, Xc), ca.DM(C[:, 1:])) - h * ode_c
+    return ca.Function(
+        f"interval_{case}_{mode}", [xs, Xc, Sc, S0, Mc, M0, t0, h, phys],
+        [coll, alg_c, alg_0, taut_c, taut_0, a_c, a_0, guard_c],
+        ["xs", "Xc", "Sc", "S0", "Mc", "M0", "t0", "h", "phys"],
+        ["coll", "alg", "alg0", "taut", "taut0", "acc", "acc0", "guard"])
+
+
+class _Vector:
+    """Named blocks of one symbolic column vector (the NLP's x or p)."""
+
+    def __init__(self, name: str):
+        self.name = name
+        self.blocks: dict[str, tuple[int, tuple[int, int]]] = {}
+        self.size = 0
+        self.sym = None
+
+    def alloc(self, name: str, rows: int, cols: int = 1) -> None:
+        self.blocks[name] = (self.size, (rows, cols))
+        self.size += rows * cols
+
+    def create(self) -> ca.MX:
+        self.sym = ca.MX.sym(self.name, self.size)
+        return self.sym
+
+    def __getitem__(self, name: str) -> ca.MX:
+        off, (r, c) = self.blocks[name]
+        return ca.reshape(self.sym[off: off + r * c], r, c)
+
+    def slice(self, name: str) -> slice:
+        off, (r, c) = self.blocks[name]
+        return slice(off, off + r * c)
+
+    def get(self, vec: np.ndarray, name: str) -> np.ndarray:
+        off, (r, c) = self.blocks[name]
+        return np.asarray(vec[off: off + r * c]).reshape((r, c), order="F")
+
+    def has(self, name: str) -> bool:
+        return name in self.blocks
+
+
+class _Stack:
+    """Named blocks of the constraint vector g."""
+
+    def __init__(self):
+        self.blocks: dict[str, tuple[int, int]] = {}
+        self.parts: list = []
+        self.size = 0
+
+    def add(self, name: str, expr) -> None:
+        n = expr.numel()
+        self.blocks[name] = (self.size, n)
+        self.parts.append(ca.vec(expr))
+        self.size += n
+
+    def slice(self, name: str) -> slice:
+        off, n = self.blocks[name]
+        return slice(off, off + n)
+
+    def has(self, name: str) -> bool:
+        return name in self.blocks
+
+    def stack(self):
+        return ca.vertcat(*self.parts)
+
+
+@dataclass
+class ArcSolution:
+    """Numbers of one arc after a solve (numpy; node arrays have ``d + 1`` columns per
+    interval: its start, where the interval's torque begins, and its Radau points)."""
+
+    arc: Arc
+    t0: float
+    duration: float
+    frac: np.ndarray          # interval fractions of the arc (sum 1)
+    X: np.ndarray             # 2 x (n d + 1): states at interval starts and collocation points
+    S: np.ndarray             # n x (d + 1): tension at the nodes
+    M: np.ndarray             # n x (d + 1): torque at the nodes
+    taut: np.ndarray          # n x (d + 1): S/ms at the nodes
+
+    @property
+    def n(self) -> int:
+        return self.arc.intervals
+
+    @property
+    def breaks(self) -> np.ndarray:
+        return self.t0 + self.duration * np.concatenate([[0.0], np.cumsum(self.frac)])
+
+    @property
+    def t_end(self) -> float:
+        return self.t0 + self.duration
+
+    def node_times(self, tau: np.ndarray) -> np.ndarray:
+        b = self.breaks
+        h = np.diff(b)
+        return b[:-1, None] + h[:, None] * tau[None, :]
+
+    def node_states(self, d: int) -> np.ndarray:
+        """(2, n, d+1) array of the states at each interval's nodes."""
+        idx = np.arange(self.n)[:, None] * d + np.arange(d + 1)[None, :]
+        return self.X[:, idx]
+
+
+@dataclass
+class Solution:
+    status: str
+    success: bool
+    iterations: int
+    solve_s: float
+    objective: float
+    arcs: list
+    w: np.ndarray
+    lam_g: np.ndarray
+    lam_x: np.ndarray
+    peak: float | None = None
+
+    @property
+    def T(self) -> float:
+        return self.arcs[-1].t_end
+
+
+class Transcription:
+    """The collocation NLP for one case, option set, objective, arc structure and degree.
+
+    Every interval's equations are one SX function (:func:`interval_function`), mapped over
+    the mesh of each arc inside an MX graph: building costs the same for any number of
+    intervals, and the derivatives IPOPT needs are maps of the interval's own.  Build once
+    (:func:`transcription` caches it), then :meth:`solve` with the numbers of a problem.
+    """
+
+    def __init__(self, case: str, option_key: tuple, objective: str, arcs: Sequence[Arc],
+                 degree: int, rate: bool = False, expand: bool | None = None):
+        if objective not in OBJECTIVES:
+            raise ValueError(objective)
+        t_build = time.perf_counter()
+        self.case, self.option_key, self.objective = case, option_key, objective
+        self.arcs = tuple(arcs)
+        self.degree = d = int(degree)
+        self.rate = rate
+        if rate and any(a.kind not in ("free", "linear") for a in self.arcs):
+            raise ValueError("a torque-rate bound needs free torque arcs only")
+        F = self.F = dae_functions(case, option_key)
+        tau, C, B = radau(d)
+        self.tau, self.B = tau, B
+        W, P, G = _Vector("w"), _Vector("p"), _Stack()
+        self.W, self.P, self.G = W, P, G
+
+        # -- allocation ------------------------------------------------------------------
+        P.alloc("phys", F.n_phys)
+        P.alloc("Mmax", 1)
+        P.alloc("obj_scale", 1)
+        if rate:
+            P.alloc("dM_max", 1)
+        W.alloc("Xinit", 2)
+        if objective == "peak":
+            W.alloc("peak", 1)
+        for ia, arc in enumerate(self.arcs):
+            n, nd = arc.intervals, arc.intervals * d
+            P.alloc(f"frac{ia}", n)
+            W.alloc(f"t{ia}", 1, n)
+            W.alloc(f"X{ia}", 2, nd)
+            W.alloc(f"S{ia}", 1, nd)
+            W.alloc(f"S0_{ia}", 1, n)
+            if arc.kind == "free":
+                W.alloc(f"U{ia}", 1, n)
+            elif arc.kind == "linear":
+                W.alloc(f"U{ia}", 1, n + 1)
+            elif arc.algebraic_control:
+                W.alloc(f"U{ia}", 1, nd)
+                W.alloc(f"U0_{ia}", 1, n)
+        w, p = W.create(), P.create()
+
+        # -- equations ---------------------------------------------------------------------
+        phys, Mmax, scale = P["phys"], P["Mmax"], P["obj_scale"]
+        peak = W["peak"] if objective == "peak" else None
+        Mb = peak if objective == "peak" else Mmax
+        t_arc = ca.MX(0)
+        x_prev = W["Xinit"]
+        cost = ca.MX(0)
+        rate_U, rate_h = [], []
+        prev_linear_end = None
+        tau_c = ca.DM(tau[1:])
+        for ia, arc in enumerate(self.arcs):
+            n, nd = arc.intervals, arc.intervals * d
+            frac = P[f"frac{ia}"]
+            # the times of the interval ends are unknowns: step sizes and the arc duration
+            # are linear in them, so every nonlinear equation involves one interval only
+            tn = W[f"t{ia}"]
+            t0s = ca.horzcat(t_arc, tn[:, : n - 1])
+            h = tn - t0s
+            D = tn[:, n - 1] - t_arc
+            G.add(f"dur{ia}", D)
+            if n > 1:   # the mesh inside the arc: h_k proportional to frac_k
+                G.add(f"mesh{ia}", h[:, 1:] * frac[: n - 1].T - h[:, : n - 1] * frac[1:].T)
+            Xc, Sc, S0 = W[f"X{ia}"], W[f"S{ia}"], W[f"S0_{ia}"]
+            starts = ca.horzcat(x_prev, Xc[:, d - 1: nd - 1: d]) if n > 1 else x_prev
+            if arc.kind == "free":
+                U = W[f"U{ia}"]
+                M0 = U
+                Mc = ca.reshape(ca.repmat(U, d, 1), 1, nd)
+            elif arc.kind == "linear":
+                U = W[f"U{ia}"]
+                Ua, Ub = U[:, :n], U[:, 1:]
+                M0 = Ua
+                Mc = ca.reshape(ca.mtimes(1 - tau_c, Ua) + ca.mtimes(tau_c, Ub), 1, nd)
+            elif arc.kind in ("upper", "lower"):
+                sgn = 1.0 if arc.kind == "upper" else -1.0
+                M0 = ca.repmat(sgn * Mb, 1, n)
+                Mc = ca.repmat(sgn * Mb, 1, nd)
+            else:
+                Mc, M0 = W[f"U{ia}"], W[f"U0_{ia}"]
+            fint = interval_function(case, option_key, d, arc.mode).map(n)
+            coll, alg_c, alg_0, taut_c, taut_0, a_c, a_0, guard_c = fint(
+                starts, Xc, Sc, S0, Mc, M0, t0s, h, ca.repmat(phys, 1, n))
+            G.add(f"coll{ia}", coll)
+            G.add(f"alg{ia}", alg_c)
+            G.add(f"alg0_{ia}", alg_0)
+            G.add(f"taut{ia}", taut_c)
+            G.add(f"taut0_{ia}", taut_0)
+            if arc.kind == "speed":
+                G.add(f"acc{ia}", a_c)
+                G.add(f"acc0_{ia}", a_0)
+            if F.has_guard:
+                G.add(f"guard{ia}", guard_c)
+            if objective == "peak" and arc.kind in ("free", "linear", "taut", "speed"):
+                Mall = W[f"U{ia}"] if arc.kind in ("free", "linear") else ca.horzcat(M0, Mc)
+                G.add(f"peak_hi{ia}", Mall - peak)
+                G.add(f"peak_lo{ia}", Mall + peak)
+            if objective == "effort":
+                if arc.kind == "free":
+                    cost += ca.dot(U * U, h)
+                elif arc.kind == "linear":
+                    cost += ca.dot((Ua * Ua + Ua * Ub + Ub * Ub) / 3, h)
+                elif arc.kind in ("upper", "lower"):
+                    cost += D * Mb**2
+                else:
+                    Md = ca.reshape(Mc, d, n)
+                    cost += ca.dot(ca.mtimes(ca.DM(B).T, Md * Md), h)
+            if arc.kind == "free":
+                rate_U.append(U)
+                rate_h.append(h)
+            if arc.kind == "linear":
+                if rate:   # |dM/dt| <= dM_max, written without dividing by h
+                    G.add(f"rate_hi{ia}", (Ub - Ua) - P["dM_max"] * h)
+                    G.add(f"rate_lo{ia}", (Ub - Ua) + P["dM_max"] * h)
+                if prev_linear_end is not None:   # the torque stays continuous
+                    G.add(f"cont{ia}", U[:, 0] - prev_linear_end)
+                prev_linear_end = U[:, n]
+            else:
+                prev_linear_end = None
+            # mode change at the junction to the next arc: the mode guard vanishes there
+            if ia + 1 < len(self.arcs) and self.arcs[ia + 1].mode != arc.mode:
+                if not F.has_guard:
+                    raise ValueError("mode change in a model without a mode guard")
+                pj = F.p_matrix(phys, ca.MX(0), arc.mode, 1)
+                G.add(f"junction{ia}", F.point(tn[:, n - 1], Xc[:, nd - 1], Sc[:, nd - 1], pj)[4])
+            x_prev = Xc[:, nd - 1]
+            t_arc = tn[:, n - 1]
+
+        if rate and rate_U:
+            U_all, h_all = ca.horzcat(*rate_U), ca.horzcat(*rate_h)
+            if U_all.shape[1] > 1:
+                N = U_all.shape[1]
+                dU = U_all[:, 1:] - U_all[:, : N - 1]
+                hm = 0.5 * (h_all[:, 1:] + h_all[:, : N - 1])
+                G.add("rate_hi", dU - P["dM_max"] * hm)
+                G.add("rate_lo", dU + P["dM_max"] * hm)
+        if objective == "time":
+            f = t_arc / scale
+        elif objective == "effort":
+            f = cost / scale
+        else:
+            f = peak / scale
+        g = G.stack()
+        self.nw, self.ng, self.np = W.size, G.size, P.size
+        nlp = {"x": w, "f": f, "g": g, "p": p}
+        total = sum(a.intervals for a in self.arcs)
+        #: SX expansion pays while the mesh is small (fast evaluations, build time growing
+        #: with the mesh); beyond EXPAND_LIMIT intervals the mapped MX graph builds in
+        #: constant time and that dominates a refinement step.
+        self.expanded = total <= EXPAND_LIMIT if expand is None else bool(expand)
+        self._nlp = nlp
+        self.solver = ca.nlpsol(f"ocp_{case}_{objective}", "ipopt", nlp,
+                                dict(IPOPT_OPTIONS, expand=self.expanded))
+        self._warm_solver = None
+        self.build_s = time.perf_counter() - t_build
+
+    # -- numbers of a problem -----------------------------------------------------------------
+    def bounds(self, prob: Mapping[str, Any]) -> tuple:
+        """lbw, ubw, lbg, ubg for a problem dict (keys: see :class:`winchocp.optimize.Problem`)."""
+        W, G = self.W, self.G
+        inf = np.inf
+        lbw, ubw = np.full(self.nw, -inf), np.full(self.nw, inf)
+        lbg, ubg = np.zeros(self.ng), np.zeros(self.ng)
+        Mmax = prob["Mmax"]
+        lbw[W.slice("Xinit")] = ubw[W.slice("Xinit")] = [prob["x0"], prob["v0"]]
+        vmax = prob.get("v_max") or inf
+        margin = prob["taut_margin"]
+        xlo, xhi = prob["x_lo"], prob["x_hi"]
+        if self.objective == "peak":
+            lbw[W.slice("peak")], ubw[W.slice("peak")] = 0.0, Mmax
+        for ia, arc in enumerate(self.arcs):
+            nd = arc.intervals * self.degree
+            s = G.slice(f"dur{ia}")
+            lbg[s], ubg[s] = prob["d_min"], prob["d_max"]
+            s = W.slice(f"t{ia}")
+            lbw[s], ubw[s] = 0.0, inf
+            s = W.slice(f"X{ia}")
+            lbw[s], ubw[s] = np.tile([xlo, -vmax], nd), np.tile([xhi, vmax], nd)
+            for name in (f"U{ia}", f"U0_{ia}"):
+                if W.has(name):
+                    s = W.slice(name)
+                    lbw[s], ubw[s] = -Mmax, Mmax
+            for name in (f"taut{ia}", f"taut0_{ia}"):
+                s = G.slice(name)
+                lbg[s] = margin
+                ubg[s] = margin if arc.kind == "taut" else inf
+            if G.has(f"guard{ia}"):
+                s = G.slice(f"guard{ia}")
+                lbg[s], ubg[s] = (-inf, 0.0) if arc.mode == 0 else (0.0, inf)
+            if G.has(f"peak_hi{ia}"):
+                s = G.slice(f"peak_hi{ia}")
+                lbg[s], ubg[s] = -inf, 0.0
+                s = G.slice(f"peak_lo{ia}")
+                lbg[s], ubg[s] = 0.0, inf
+            if G.has(f"rate_hi{ia}"):
+                s = G.slice(f"rate_hi{ia}")
+                lbg[s], ubg[s] = -inf, 0.0
+                s = G.slice(f"rate_lo{ia}")
+                lbg[s], ubg[s] = 0.0, inf
+        # terminal state
+        s = W.slice(f"X{len(self.arcs) - 1}")
+        lbw[s.stop - 2: s.stop] = ubw[s.stop - 2: s.stop] = [prob["target"], 0.0]
+        if G.has("rate_hi"):
+            s = G.slice("rate_hi")
+            lbg[s], ubg[s] = -inf, 0.0
+            s = G.slice("rate_lo")
+            lbg[s], ubg[s] = 0.0, inf
+        if self.objective != "time":
+            s = W.slice(f"t{len(self.arcs) - 1}")
+            lbw[s.stop - 1] = ubw[s.stop - 1] = prob["T"]
+        return lbw, ubw, lbg, ubg
+
+    def parameters(self, prob: Mapping[str, Any], fracs: Sequence[np.ndarray]) -> np.ndarray:
+        p = np.zeros(self.np)
+        p[self.P.slice("phys")] = prob["phys"]
+        p[self.P.slice("Mmax")] = prob["Mmax"]
+        p[self.P.slice("obj_scale")] = prob["obj_scale"]
+        if self.P.has("dM_max"):
+            p[self.P.slice("dM_max")] = prob["dM_max"]
+        for ia, fr in enumerate(fracs):
+            fr = np.asarray(fr, float)
+            p[self.P.slice(f"frac{ia}")] = fr / fr.sum()
+        return p
+
+    def _tension(self, t, x, v, M, mode, prob) -> np.ndarray:
+        F = self.F
+        P = np.tile(np.append(np.asarray(prob["phys"], float), float(mode))[:, None], (1, t.size))
+        P[F.i_M, :] = M
+        return np.asarray(F.tension.map(t.size)(t[None, :], np.vstack([x, v]), 0.0, P)).ravel()
+
+    def initial(self, guess, durations: Sequence[float], fracs: Sequence[np.ndarray],
+                prob: Mapping[str, Any]) -> np.ndarray:
+        """An initial point from ``guess(t) -> (x, v, S, M)`` sampled at every node; the
+        tensions are made consistent with the sampled states and torques."""
+        W = self.W
+        w0 = np.zeros(self.nw)
+        w0[W.slice("Xinit")] = [prob["x0"], prob["v0"]]
+        t_arc = 0.0
+        tau = self.tau
+        d = self.degree
+        Mb = prob["Mmax"]
+        if self.objective == "peak":
+            Mb = float(prob.get("peak_guess", prob["Mmax"]))
+            w0[W.slice("peak")] = Mb
+        for ia, arc in enumerate(self.arcs):
+            n = arc.intervals
+            fr = np.asarray(fracs[ia], float)
+            fr = fr / fr.sum()
+            Dur = float(durations[ia])
+            b = t_arc + Dur * np.concatenate([[0.0], np.cumsum(fr)])
+            h = np.diff(b)
+            tc = (b[:-1, None] + h[:, None] * tau[None, 1:]).ravel()
+            t0s = b[:-1]
+            xc, vc, _, Mc_ = guess(tc)
+            x0s, v0s, _, M0_ = guess(t0s)
+            if arc.kind == "free":
+                U = np.clip(guess(0.5 * (b[:-1] + b[1:]))[3], -Mb, Mb)
+                w0[W.slice(f"U{ia}")] = U
+                Mc_, M0_ = np.repeat(U, d), U
+            elif arc.kind == "linear":
+                U = np.clip(guess(b)[3], -Mb, Mb)
+                w0[W.slice(f"U{ia}")] = U
+                Mc_ = (U[:-1, None] * (1 - tau[None, 1:]) + U[1:, None] * tau[None, 1:]).ravel()
+                M0_ = U[:-1]
+            elif arc.kind in ("upper", "lower"):
+                sgn = 1.0 if arc.kind == "upper" else -1.0
+                Mc_, M0_ = np.full(n * d, sgn * Mb), np.full(n, sgn * Mb)
+            else:
+                Mc_, M0_ = np.clip(Mc_, -Mb, Mb), np.clip(M0_, -Mb, Mb)
+                w0[W.slice(f"U{ia}")] = Mc_
+                w0[W.slice(f"U0_{ia}")] = M0_
+            w0[W.slice(f"t{ia}")] = b[1:]
+            w0[W.slice(f"X{ia}")] = np.column_stack([xc, vc]).ravel()
+            w0[W.slice(f"S{ia}")] = self._tension(tc, xc, vc, Mc_, arc.mode, prob)
+            w0[W.slice(f"S0_{ia}")] = self._tension(t0s, x0s, v0s, M0_, arc.mode, prob)
+            t_arc += Dur
+        return w0
+
+    @property
+    def warm_solver(self):
+        """The same NLP with IPOPT set up for a warm start (primal and dual), built lazily."""
+        if self._warm_solver is None:
+            opts = dict(IPOPT_OPTIONS, expand=self.expanded)
+            opts.update(WARM_OPTIONS)
+            self._warm_solver = ca.nlpsol(f"ocp_{self.case}_{self.objective}_warm", "ipopt",
+                                          self._nlp, opts)
+        return self._warm_solver
+
+    def solve(self, prob: Mapping[str, Any], fracs: Sequence[np.ndarray], w0: np.ndarray,
+              warm: "Solution | None" = None) -> Solution:
+        """Solve for the numbers in ``prob``; ``warm``: a solution of this same NLP whose
+        primal and dual values start a warm-started IPOPT (a re-solve)."""
+        lbw, ubw, lbg, ubg = self.bounds(prob)
+        p = self.parameters(prob, fracs)
+        w0 = np.clip(w0, lbw, ubw)
+        t_s = time.perf_counter()
+        if warm is not None and warm.w.size == self.nw:
+            solver = self.warm_solver
+            res = solver(x0=np.clip(warm.w, lbw, ubw), p=p, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg,
+                         lam_x0=warm.lam_x, lam_g0=warm.lam_g)
+        else:
+            solver = self.solver
+            res = solver(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
+        solve_s = time.perf_counter() - t_s
+        stats = solver.stats()
+        w = np.asarray(res["x"]).ravel()
+        lam_g = np.asarray(res["lam_g"]).ravel()
+        lam_x = np.asarray(res["lam_x"]).ravel()
+        arcs = self.unpack(w, fracs, prob)
+        f = float(res["f"]) * prob["obj_scale"]
+        if self.objective == "time":
+            f = arcs[-1].t_end
+        return Solution(status=stats.get("return_status", "unknown"),
+                        success=bool(stats.get("success", False)),
+                        iterations=int(stats.get("iter_count", 0)), solve_s=solve_s,
+                        objective=f, arcs=arcs, w=w, lam_g=lam_g, lam_x=lam_x,
+                        peak=float(w[self.W.slice("peak")][0]) if self.objective == "peak" else None)
+
+    def unpack(self, w: np.ndarray, fracs, prob) -> list[ArcSolution]:
+        W, d, F, tau = self.W, self.degree, self.F, self.tau
+        out = []
+        t_arc = 0.0
+        x_prev = W.get(w, "Xinit")
+        Mb = float(W.get(w, "peak")[0, 0]) if self.objective == "peak" else prob["Mmax"]
+        for ia, arc in enumerate(self.arcs):
+            n = arc.intervals
+            fr = np.asarray(fracs[ia], float)
+            fr = fr / fr.sum()
+            Dur = float(W.get(w, f"t{ia}")[0, -1]) - t_arc
+            Xc = W.get(w, f"X{ia}")
+            Xall = np.hstack([x_prev, Xc])
+            Sc = W.get(w, f"S{ia}").reshape(n, d)
+            S0 = W.get(w, f"S0_{ia}").reshape(n, 1)
+            if arc.kind == "free":
+                Mn = np.repeat(W.get(w, f"U{ia}").reshape(n, 1), d + 1, axis=1)
+            elif arc.kind == "linear":
+                U = W.get(w, f"U{ia}").ravel()
+                Mn = U[:-1, None] * (1 - tau[None, :]) + U[1:, None] * tau[None, :]
+            elif arc.kind in ("upper", "lower"):
+                Mn = np.full((n, d + 1), Mb if arc.kind == "upper" else -Mb)
+            else:
+                Mn = np.hstack([W.get(w, f"U0_{ia}").reshape(n, 1),
+                                W.get(w, f"U{ia}").reshape(n, d)])
+            sol = ArcSolution(arc=arc, t0=t_arc, duration=Dur, frac=fr, X=Xall,
+                              S=np.hstack([S0, Sc]), M=Mn, taut=np.zeros((n, d + 1)))
+            tn = sol.node_times(tau).ravel()
+            xs = sol.node_states(d).reshape(2, -1)
+            pm = np.tile(np.asarray(prob["phys"], float)[:, None], (1, tn.size))
+            pm[F.i_M, :] = Mn.ravel()
+            pm = np.vstack([pm, np.full((1, tn.size), arc.mode)])
+            taut = np.asarray(F.point.map(tn.size)(tn[None, :], xs, sol.S.ravel()[None, :], pm)[2])
+            sol.taut = taut.reshape(n, d + 1)
+            out.append(sol)
+            x_prev = Xc[:, -1:]
+            t_arc += Dur
+        return out
+
+
+_CACHE: dict[tuple, Transcription] = {}
+
+
+def transcription(case: str, option_key: tuple, objective: str, arcs: Sequence[Arc],
+                  degree: int, rate: bool = False) -> Transcription:
+    """The cached :class:`Transcription` for this structure (built on first use)."""
+    key = (case, option_key, objective, tuple(arcs), int(degree), bool(rate))
+    tr = _CACHE.get(key)
+    if tr is None:
+        tr = _CACHE[key] = Transcription(case, option_key, objective, arcs, degree, rate)
+    return tr
+
+
+def cache_info() -> dict:
+    """Number of cached NLPs."""
+    return {"entries": len(_CACHE)}
+
+
+def clear_cache() -> None:
+    _CACHE.clear()

@@ -1,0 +1,1036 @@
+"""Optimal hoisting profiles: time-optimal, minimum-effort and minimum-peak torque.
+
+:func:`optimize` solves, for one case of the paper,
+
+- ``time``:   min T,
+- ``effort``: min integral of M^2 dt over a fixed T,
+- ``peak``:   min max |M| over a fixed T,
+
+subject to the case's DAE (S algebraic), x(0) = x0, v(0) = v0, x(T) = ``target``, v(T) = 0,
+|M| <= ``Mmax``, the taut-rope path constraint S/ms >= ``taut_margin``, 0 <= x <= l and the
+optional |v| <= ``v_max`` and torque-rate bound ``dM_max``.
+
+Method (see :mod:`winchocp.collocation` for the transcription):
+
+1. a feasible constant-torque simulation (:func:`winchocp.simulate.simulate`) gives the
+   initial guess;
+2. a first solve on a uniform mesh with a piecewise-constant torque, one arc per model mode
+   (case ``ex2``: ground, then hanging, the junction at x = l - h with free phase
+   durations);
+3. the arc structure is read from that solution -- torque at a bound (``upper``/``lower``),
+   boundary arc of the taut-rope constraint (``taut``), of the speed bound (``speed``) or
+   interior (``free``) -- and the problem is re-solved with every arc a phase of its own,
+   the switching times being decision variables: bang arcs have the bound torque, boundary
+   arcs the torque that keeps the constraint active (an algebraic unknown of the DAE at every
+   collocation point), interior arcs a piecewise-constant torque on a mesh equidistributed
+   for the torque's variation;
+4. the arc meshes are doubled until the objective changes by less than ``tol`` (relative,
+   error estimate from successive meshes and the expected order) and the re-simulation
+   below passes ``state_tol`` and ``path_tol``.
+
+Verification: the optimal control -- the piecewise-constant or bound torque, and on
+boundary arcs the feedback that holds the constraint active -- is re-simulated with IDAS
+(rtol 1e-10) from the initial state, and the result reports ``x_error``, ``v_error`` and
+the largest path violation on a grid of 8 sub-steps per interval.
+
+Infeasible requests raise :class:`~winchocp.errors.InfeasibleError` with the reason: a
+torque bound at or below the holding torque, a ``T`` shorter than the minimum time, a
+``taut_margin`` that forbids braking, an initial speed above ``v_max``; a ``target`` outside
+[0, l] raises :class:`~winchocp.errors.ParameterError`.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any, Callable, Mapping, Sequence
+
+import casadi as ca
+import numpy as np
+
+from .collocation import Arc, ArcSolution, Solution, dae_functions, lagrange_matrix, radau, transcription
+from .errors import InfeasibleError, ParameterError
+from .models import get_model
+
+#: Torque bound used when ``Mmax`` is not given (N m), for every case.
+DEFAULT_MMAX = 80.0
+#: Final time of ``effort`` and ``peak`` when ``T`` is not given (s); feasible at the paper's
+#: data and ``Mmax`` = 80 (the minimum times are about 3.33, 7.70, 3.64 and 2.20 s).
+DEFAULT_T = {"ex1": 8.0, "ex2": 15.0, "ex3": 6.0, "ex4": 5.0}
+#: Collocation intervals of each bang or boundary arc after the structure is detected.
+ARC_INTERVALS = 10
+#: Default tolerances of the refinement (see :func:`optimize`).
+TOL = 1e-7            #: objective, relative, when no interior arc has a piecewise-constant torque
+TOL_CONSTANT = 1e-5   #: objective, relative, with piecewise-constant interior arcs (O(h^2))
+STATE_TOL = 1e-7
+PATH_TOL = 1e-7
+MAX_REFINEMENTS = 5
+MAX_INTERVALS = 1600
+VERIFY_SUBSTEPS = 8
+OBJECTIVES = ("time", "effort", "peak")
+#: ``control`` argument -> arc kind of interior arcs.
+CONTROL_KINDS = {"constant": "free", "linear": "linear"}
+INTERIOR_KINDS = ("free", "linear")
+
+
+# ---------------------------------------------------------------------------------------
+# parameters of the optimal-control problem
+# ---------------------------------------------------------------------------------------
+def _number(name: str, low: float = -math.inf, low_open: bool = True, allowed: str = ""):
+    def check(value: Any) -> float:
+        try:
+            if isinstance(value, bool):
+                raise TypeError
+            out = float(value)
+        except (TypeError, ValueError):
+            raise ParameterError(name, f"{value!r} is not a number", allowed) from None
+        if not math.isfinite(out) or out < low or (low_open and out == low):
+            raise ParameterError(name, f"{value!r} is out of range", allowed)
+        return out
+    return check
+
+
+#: name -> (unit, default, description, checker)
+OCP_PARAMETERS = {
+    "Mmax": ("N m", DEFAULT_MMAX, "torque bound, |M| <= Mmax",
+             _number("Mmax", 0.0, True, "a finite number > 0 N m")),
+    "T": ("s", None, "final time of objectives effort and peak (default per case)",
+          _number("T", 0.0, True, "a finite number > 0 s")),
+    "target": ("m", None, "final wound length x(T) (default l, the whole rope)",
+               _number("target", allowed="a finite number in [0, l] m")),
+    "taut_margin": ("N/kg", 0.0, "path constraint S/ms >= taut_margin (tension per hanging mass)",
+                    _number("taut_margin", 0.0, False, "a finite number >= 0 N/kg")),
+    "v_max": ("m/s", None, "optional speed bound |v| <= v_max",
+              _number("v_max", 0.0, True, "a finite number > 0 m/s")),
+    "dM_max": ("N m/s", None, "optional torque-rate bound (piecewise-constant steps over the "
+               "distance of interval midpoints)",
+               _number("dM_max", 0.0, True, "a finite number > 0 N m/s")),
+}
+
+
+def ocp_parameters(case: str | None = None) -> list[dict]:
+    """The optimal-control parameters with unit, default and description (``winchocp cases``)."""
+    out = []
+    for name, (unit, default, text, _) in OCP_PARAMETERS.items():
+        if name == "T" and case is not None:
+            default = DEFAULT_T[get_model(case).name]
+        if name == "target" and case is not None:
+            default = get_model(case).defaults()["l"]
+        out.append(dict(name=name, unit=unit, default=default, description=text))
+    return out
+
+
+def default_T(case: str) -> float:
+    """The default final time of ``effort`` and ``peak`` for a case (s)."""
+    return DEFAULT_T[get_model(case).name]
+
+
+@dataclass
+class Problem:
+    """A checked optimal-control request (internal)."""
+
+    case: str
+    model: Any
+    objective: str
+    values: dict
+    options: dict
+    option_key: tuple
+    Mmax: float
+    T: float | None
+    target: float
+    margin: float
+    v_max: float | None
+    dM_max: float | None
+    modes: tuple
+    M_hold: float
+
+    @property
+    def F(self):
+        return dae_functions(self.case, self.option_key)
+
+    @property
+    def phys(self) -> list[float]:
+        return self.model.p_vector(self.values, 0)[:-1]
+
+    def prob(self, **over) -> dict:
+        v = self.values
+        out = dict(Mmax=self.Mmax, x0=v["x0"], v0=v["v0"], taut_margin=self.margin,
+                   x_lo=0.0, x_hi=v["l"], d_min=1e-9, d_max=1e4, target=self.target,
+                   phys=self.phys, v_max=self.v_max, dM_max=self.dM_max, T=self.T,
+                   obj_scale={"time": 1.0, "effort": self.Mmax**2 * (self.T or 1.0),
+                              "peak": self.Mmax}[self.objective])
+        out.update(over)
+        return out
+
+    def model_params(self, **over) -> dict:
+        """Model parameters and options (the torque ``M`` only if given in ``over``)."""
+        out = {k: v for k, v in self.values.items() if k != "M"}
+        out.update(self.options)
+        out.update(over)
+        return out
+
+
+def _torque_response(model, dae, values, mode: int, t: float, x: float, v: float):
+    """(a at M = 0, da/dM): the acceleration is affine in the torque for every case."""
+    f = dae.acceleration_function
+    a0 = float(f(t, [x, v], 0.0, model.p_vector(dict(values, M=0.0), mode)))
+    a1 = float(f(t, [x, v], 0.0, model.p_vector(dict(values, M=1.0), mode)))
+    return a0, a1 - a0
+
+
+def _initial_mode(model, dae, values, x0: float, v0: float, target: float) -> int:
+    if dae.guard_function is None:
+        return 0
+    g = float(dae.guard_function(0.0, [x0, v0], 0.0, model.p_vector(values, 0)))
+    if g != 0.0:
+        return int(g > 0)
+    if v0 != 0.0:
+        return int(v0 > 0)
+    return int(target > x0)
+
+
+def _setup(case, objective, params, bounds) -> Problem:
+    if objective not in OBJECTIVES:
+        raise ParameterError("objective", f"{objective!r} is not an objective", " or ".join(OBJECTIVES))
+    model = get_model(case)
+    merged = dict(params or {})
+    for key, value in (bounds or {}).items():
+        if key not in OCP_PARAMETERS:
+            raise ParameterError(key, "not a bound of the optimal-control problem",
+                                 ", ".join(OCP_PARAMETERS))
+        if key in merged:
+            raise ParameterError(key, "given both in params and in bounds")
+        merged[key] = value
+    if "M" in merged:
+        raise ParameterError("M", "the torque is the control of the optimal-control problem; "
+                             "bound it with Mmax", "Mmax, T, target, taut_margin, v_max, dM_max")
+    extra = {name: spec[3] for name, spec in OCP_PARAMETERS.items()}
+    values, options = model.resolve(merged, extra=extra)
+    ocp = {name: values.pop(name) for name in list(values) if name in OCP_PARAMETERS}
+    l = values["l"]
+    target = ocp.get("target", l)
+    if not 0.0 <= target <= l:
+        raise ParameterError("target", f"{target!r} is outside the rope", f"0 <= target <= l = {l:g} m")
+    Mmax = ocp.get("Mmax", DEFAULT_MMAX)
+    margin = ocp.get("taut_margin", 0.0)
+    v_max, dM_max = ocp.get("v_max"), ocp.get("dM_max")
+    x0, v0 = values["x0"], values["v0"]
+    if objective == "time":
+        if "T" in ocp:
+            raise ParameterError("T", "the final time is the objective of 'time'; T applies to "
+                                 "effort and peak")
+        if target == x0 and v0 == 0.0:
+            raise ParameterError("target", f"equals x0 = {x0:g} m with v0 = 0: nothing to hoist",
+                                 f"a target other than x0, in [0, {l:g}] m")
+        T = None
+    else:
+        T = ocp.get("T", DEFAULT_T[model.name])
+    dae = model.dae(options)
+    g = values["g"]
+    if margin >= g:
+        raise InfeasibleError("taut_margin", f"S/ms >= {margin:g} N/kg >= g = {g:g} m/s^2 forbids "
+                              "any deceleration of the hanging rope (a = S/ms - g >= 0): it "
+                              "cannot be brought to rest")
+    if v_max is not None and abs(v0) > v_max:
+        raise InfeasibleError("v_max", f"the initial speed |v0| = {abs(v0):g} m/s exceeds "
+                              f"v_max = {v_max:g} m/s")
+    mode0 = _initial_mode(model, dae, values, x0, v0, target)
+    a0, dadM = _torque_response(model, dae, values, mode0, 0.0, x0, 0.0)
+    M_hold = -a0 / dadM
+    if target > x0 and v0 <= 0.0 and Mmax <= M_hold * (1 + 1e-12):   # round-off of m g r
+        extra_txt = {"ex1": " (m g r for case 1)", "ex2": " (m h g r / l for case 2)",
+                     "ex3": " (ms g r(x0) for case 3)", "ex4": " (ms g r0 for case 4)"}
+        raise InfeasibleError("Mmax", f"Mmax = {Mmax:g} N m does not exceed the torque needed to "
+                              f"hold the rope at x0 = {x0:g} m, {M_hold:.6g} N m"
+                              f"{extra_txt.get(model.name, '')}: the rope cannot be lifted")
+    modes = [mode0]
+    if dae.guard_function is not None:
+        xs = values["l"] - values["h"]     # case 2: the rope end leaves the ground at l - h
+        if mode0 == 0 and target > xs:
+            modes.append(1)
+        elif mode0 == 1 and target < xs:
+            modes.append(0)
+    return Problem(case=model.name, model=model, objective=objective, values=values,
+                   options=options, option_key=model.option_key(options), Mmax=Mmax, T=T,
+                   target=target, margin=margin, v_max=v_max, dM_max=dM_max, modes=tuple(modes),
+                   M_hold=M_hold)
+
+
+# ---------------------------------------------------------------------------------------
+# initial guess from a simulation
+# ---------------------------------------------------------------------------------------
+@dataclass
+class _Guess:
+    t: np.ndarray
+    x: np.ndarray
+    v: np.ndarray
+    S: np.ndarray
+    M: np.ndarray
+    phase_ends: list     # end time of each mode phase
+
+    def __call__(self, t):
+        t = np.clip(np.asarray(t, float), self.t[0], self.t[-1])
+        return tuple(np.interp(t, self.t, arr) for arr in (self.x, self.v, self.S, self.M))
+
+
+def _simulated_guess(pr: Problem) -> _Guess:
+    """A constant torque that reaches the target, simulated with IDAS; stretched to T."""
+    from .simulate import simulate
+
+    x0, target, l = pr.values["x0"], pr.target, pr.values["l"]
+    up = target >= x0
+    t_end = 4.0 * pr.model.t_end
+    candidates = ([pr.M_hold + f * (pr.Mmax - pr.M_hold) for f in (0.5, 0.8, 1.0)] if up
+                  else [0.5 * pr.M_hold, 0.0])
+    for Mg in candidates:
+        try:
+            traj = simulate(pr.case, pr.model_params(M=Mg), t_end=t_end, rtol=1e-8, atol=1e-10)
+        except Exception:   # noqa: BLE001 - a failed guess falls back to the next torque
+            continue
+        xs = traj.x
+        hit = np.nonzero(xs >= target - 1e-12)[0] if up else np.nonzero(xs <= target + 1e-12)[0]
+        if hit.size == 0 and not (up and target >= l and traj.status == "fully_wound"):
+            continue
+        k = int(hit[0]) if hit.size else xs.size - 1
+        if k == 0:
+            continue
+        # cut where x reaches the target
+        x1, x2 = xs[k - 1], xs[k]
+        s = 1.0 if x2 == x1 else (target - x1) / (x2 - x1)
+        t_hit = traj.t[k - 1] + s * (traj.t[k] - traj.t[k - 1])
+        sl = slice(0, k)
+        t = np.append(traj.t[sl], t_hit)
+        arrs = [np.append(a[sl], a[k - 1] + s * (a[k] - a[k - 1])) for a in (traj.x, traj.v, traj.S)]
+        mode = np.append(traj.mode[sl], traj.mode[k - 1])
+        M = np.full(t.size, Mg)
+        break
+    else:
+        T0 = pr.T or 5.0
+        t = np.linspace(0.0, T0, 50)
+        xg = x0 + (target - x0) * t / T0
+        vg = np.full_like(t, (target - x0) / T0)
+        F = pr.F
+        S = np.array([float(F.tension(ti, [xi, vi], 0.0, pr.model.p_vector(dict(pr.values, M=pr.M_hold), pr.modes[0])))
+                      for ti, xi, vi in zip(t, xg, vg)])
+        arrs = [xg, vg, S]
+        mode = np.full(t.size, pr.modes[0])
+        M = np.full(t.size, pr.M_hold)
+    x, v, S = arrs
+    ends = []
+    for m in pr.modes[:-1]:
+        idx = np.nonzero(mode != m)[0]
+        ends.append(float(t[idx[0]]) if idx.size else float(t[-1]) * (len(ends) + 1) / len(pr.modes))
+    ends.append(float(t[-1]))
+    if pr.T is not None:   # stretch the hoist to the fixed final time
+        c = t[-1] / pr.T
+        t = t / c
+        v = v * c
+        ends = [e / c for e in ends]
+    return _Guess(t, x, v, S, M, ends)
+
+
+def _solution_guess(sol: Solution, tau: np.ndarray) -> _Guess:
+    """Interpolant of a previous solution over all its nodes."""
+    ts, xs, vs, Ss, Ms = [], [], [], [], []
+    d = tau.size - 1
+    for a in sol.arcs:
+        tn = a.node_times(tau)
+        X = a.node_states(d)
+        ts.append(tn.ravel()); xs.append(X[0].ravel()); vs.append(X[1].ravel())
+        Ss.append(a.S.ravel()); Ms.append(a.M.ravel())
+    t = np.concatenate(ts)
+    order = np.argsort(t, kind="stable")
+    return _Guess(t[order], *(np.concatenate(z)[order] for z in (xs, vs, Ss, Ms)),
+                  [a.t_end for a in sol.arcs])
+
+
+# ---------------------------------------------------------------------------------------
+# arc structure
+# ---------------------------------------------------------------------------------------
+def _bound_torque(pr: Problem, sol: Solution) -> float:
+    return sol.peak if pr.objective == "peak" else pr.Mmax
+
+
+def _labels(pr: Problem, a: ArcSolution, Mb: float, d: int) -> list[str]:
+    """Per interval: ``upper``/``lower`` (torque at its bound), ``taut``, ``speed`` (the
+    constraint active at a node) or ``free`` (interior)."""
+    if a.arc.kind not in INTERIOR_KINDS:
+        return [a.arc.kind] * a.n
+    tol_M = 1e-5 * max(Mb, 1.0)
+    tol_taut = 1e-6
+    v_nodes = np.abs(a.node_states(d)[1])
+    out = []
+    for k in range(a.n):
+        M_lo, M_hi = min(a.M[k, 0], a.M[k, -1]), max(a.M[k, 0], a.M[k, -1])
+        if M_lo >= Mb - tol_M:
+            out.append("upper")
+        elif M_hi <= -Mb + tol_M:
+            out.append("lower")
+        elif a.taut[k].min() - pr.margin <= tol_taut:
+            out.append("taut")
+        elif pr.v_max is not None and v_nodes[k].max() >= pr.v_max * (1 - 1e-7):
+            out.append("speed")
+        else:
+            out.append("free")
+    return out
+
+
+def _structure(pr: Problem, sol: Solution, d: int) -> list[tuple[int, str, float, float, int]]:
+    """Arcs ``(mode, kind, t_start, t_end, stage-1 intervals)`` read from a solution."""
+    Mb = _bound_torque(pr, sol)
+    out = []
+    for a in sol.arcs:
+        labels = _labels(pr, a, Mb, d)
+        b = a.breaks
+        runs = []    # [label, k0, k1)
+        for k, lab in enumerate(labels):
+            if runs and runs[-1][0] == lab:
+                runs[-1][2] = k + 1
+            else:
+                runs.append([lab, k, k + 1])
+        changed = True
+        while changed and len(runs) > 1:
+            changed = False
+            for i, (lab, k0, k1) in enumerate(runs):
+                short = k1 - k0 <= 2
+                left = runs[i - 1][0] if i > 0 else None
+                right = runs[i + 1][0] if i + 1 < len(runs) else None
+                # a short interior run next to constrained arcs holds the switch
+                absorb = short and lab == "free" and (left not in (None, "free") or right not in (None, "free")) \
+                    and (left != "free" and right != "free")
+                # an isolated touch of a constraint inside an interior arc
+                touch = k1 - k0 == 1 and lab != "free" and left == "free" and right == "free"
+                if touch:
+                    runs[i][0] = "free"
+                    changed = True
+                elif absorb:
+                    mid = 0.5 * (k0 + k1)
+                    if left is not None and right is not None:
+                        runs[i - 1][2] = mid
+                        runs[i + 1][1] = mid
+                    elif left is not None:
+                        runs[i - 1][2] = k1
+                    else:
+                        runs[i + 1][1] = k0
+                    del runs[i]
+                    changed = True
+                if changed:
+                    break
+            # merge neighbours with the same label
+            merged = []
+            for r in runs:
+                if merged and merged[-1][0] == r[0]:
+                    merged[-1][2] = r[2]
+                else:
+                    merged.append(list(r))
+            runs = merged
+
+        def time_at(k: float) -> float:
+            k0 = int(math.floor(k))
+            if k0 >= a.n:
+                return float(b[-1])
+            return float(b[k0] + (k - k0) * (b[k0 + 1] - b[k0]))
+
+        for lab, k0, k1 in runs:
+            out.append((a.arc.mode, lab, time_at(k0), time_at(k1), max(1, int(round(k1 - k0)))))
+    return out
+
+
+def _simplify(struct):
+    """Bang arcs next to interior arcs become part of them: a piecewise-constant torque
+    meets its bound exactly and the junction (a kink of M) costs no order, whereas a
+    separate arc adds a nearly flat unknown.  Boundary arcs (taut, speed) stay separate:
+    piecewise constant, they would satisfy the constraint only at the nodes."""
+    out = [list(a) for a in struct]
+    if any(a[1] == "free" for a in out):
+        for i, a in enumerate(out):
+            if a[1] in ("upper", "lower"):
+                left = out[i - 1] if i > 0 and out[i - 1][0] == a[0] else None
+                right = out[i + 1] if i + 1 < len(out) and out[i + 1][0] == a[0] else None
+                if (left is not None and left[1] == "free") or (right is not None and right[1] == "free"):
+                    a[1] = "free"
+    merged = []
+    for a in out:
+        if merged and merged[-1][0] == a[0] and merged[-1][1] == a[1]:
+            merged[-1][3] = a[3]
+            merged[-1][4] += a[4]
+        else:
+            merged.append(a)
+    return [tuple(a) for a in merged]
+
+
+def _arcs_from_structure(struct, control: str, free_min: int = ARC_INTERVALS) -> list[Arc]:
+    arcs = []
+    for mode, kind, _t0, _t1, n in struct:
+        if kind == "free":
+            arcs.append(Arc(mode, max(free_min, n), CONTROL_KINDS[control]))
+        else:
+            arcs.append(Arc(mode, ARC_INTERVALS, kind))
+    return arcs
+
+
+# ---------------------------------------------------------------------------------------
+# mesh of piecewise-constant arcs
+# ---------------------------------------------------------------------------------------
+def _equidistributed(a: ArcSolution, n_new: int, max_ratio: float = 8.0) -> np.ndarray:
+    """Interval fractions for ``n_new`` intervals that equidistribute the error of the torque
+    representation: h^3 |M'|^2 per interval for a piecewise-constant torque (h ~ |M'|^-2/3),
+    h^5 |M''|^2 for a piecewise-linear one (h ~ |M''|^-2/5).  The ratio of the largest to
+    the smallest interval is capped at ``max_ratio`` so that the states stay resolved."""
+    b = a.breaks
+    h = np.diff(b)
+    if a.n < 4:
+        return np.full(n_new, 1.0 / n_new)
+    if a.arc.kind == "linear":
+        M = np.append(a.M[:, 0], a.M[-1, -1])
+        d1 = np.diff(M) / h
+        mid = 0.5 * (b[:-1] + b[1:])
+        d2 = np.gradient(d1, mid)
+        rho = np.abs(d2) ** 0.4
+    else:
+        mid = 0.5 * (b[:-1] + b[1:])
+        rho = np.abs(np.gradient(a.M[:, 0], mid)) ** (2.0 / 3.0)
+    rho = np.convolve(np.pad(rho, 2, mode="edge"), np.ones(5) / 5, mode="valid")
+    top = float(rho.max())
+    if not top > 0 or not np.all(np.isfinite(rho)):
+        return np.full(n_new, 1.0 / n_new)
+    rho = np.maximum(rho, top / max_ratio)
+    cdf = np.concatenate([[0.0], np.cumsum(rho * h)])
+    levels = np.linspace(0.0, cdf[-1], n_new + 1)
+    new_b = np.interp(levels, cdf, b)
+    fr = np.diff(new_b)
+    return fr / fr.sum()
+
+
+def _uniform(arcs: Sequence[Arc]) -> list[np.ndarray]:
+    return [np.full(a.intervals, 1.0 / a.intervals) for a in arcs]
+
+
+# ---------------------------------------------------------------------------------------
+# verification by re-simulation with IDAS
+# ---------------------------------------------------------------------------------------
+#: IDAS tolerances of the verification (tighter than a simulation's default: the hoist is
+#: open-loop unstable -- the gravity torque falls as rope is wound -- and integration errors
+#: are amplified by up to exp(sqrt(g rho / (m + Mb/2)) T) in case 1).
+VERIFY_RTOL = 1e-13
+#: looser tolerances tried in turn if IDAS fails at the tight one (e.g. its consistent-
+#: initialisation line search cannot reduce a residual already at round-off)
+VERIFY_FALLBACK = (1e-12, 1e-11, 1e-10)
+
+
+@lru_cache(maxsize=None)
+def _integrator(case: str, option_key: tuple, kind: str, points: int, tol: float = VERIFY_RTOL):
+    """IDAS over one span in normalised time, t = tk + hk tau, tau in [0, 1], with
+    ``points`` + 1 equidistant outputs.
+
+    kind ``fixed``: torque given (in p); ``taut``/``speed``: the torque is an algebraic
+    unknown fixed by S/ms = margin, resp. a = 0.
+    """
+    F = dae_functions(case, option_key)
+    dae = F.dae
+    tau, tk, hk = ca.SX.sym("tau"), ca.SX.sym("tk"), ca.SX.sym("hk")
+
+    def sub(e):
+        return ca.substitute(e, dae.t, tk + hk * tau)
+
+    ode, alg = hk * sub(dae.ode), sub(dae.alg)
+    if kind == "linear":
+        M = dae.p[F.i_M]
+        rest = [dae.p[i] for i in range(dae.p.numel()) if i != F.i_M]
+        M0, M1 = ca.SX.sym("M0"), ca.SX.sym("M1")
+        ramp = M0 + (M1 - M0) * tau
+        spec = {"t": tau, "x": dae.x, "z": dae.z, "p": ca.vertcat(*rest, M0, M1, tk, hk),
+                "ode": ca.substitute(ode, M, ramp), "alg": ca.substitute(alg, M, ramp)}
+    elif kind in ("taut", "speed"):
+        M = dae.p[F.i_M]
+        rest = [dae.p[i] for i in range(dae.p.numel()) if i != F.i_M]
+        margin = ca.SX.sym("margin")
+        extra = sub(dae.outputs["taut"]) - margin if kind == "taut" else sub(dae.outputs["a"])
+        spec = {"t": tau, "x": dae.x, "z": ca.vertcat(dae.z, M),
+                "p": ca.vertcat(*rest, tk, hk, margin), "ode": ode, "alg": ca.vertcat(alg, extra)}
+    else:
+        spec = {"t": tau, "x": dae.x, "z": dae.z, "p": ca.vertcat(dae.p, tk, hk), "ode": ode, "alg": alg}
+    grid = [float(s) for s in np.linspace(0.0, 1.0, points + 1)]
+    opts = {"abstol": tol, "reltol": tol, "max_num_steps": 500000, "disable_internal_warnings": True}
+    return ca.integrator(f"verify_{case}_{kind}_{points}", "idas", spec, 0.0, grid, opts)
+
+
+@contextmanager
+def _quiet_stderr(active: bool = True):
+    """Silence SUNDIALS' own messages (C-level stderr) for an attempt that may fail."""
+    if not active:
+        yield
+        return
+    try:
+        sys.stderr.flush()
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):   # no real stderr (e.g. captured)
+        yield
+        return
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), fd)
+        yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+
+
+@lru_cache(maxsize=None)
+def _explicit(case: str, option_key: tuple):
+    """(t, x, p) -> [taut; S; guard; d guard/dx (2); a] with S eliminated."""
+    F = dae_functions(case, option_key)
+    dae = F.dae
+    sub = lambda e: ca.substitute(e, dae.S, dae.S_explicit)  # noqa: E731
+    guard = dae.mode_guard if dae.mode_guard is not None else ca.SX(0)
+    guard = sub(guard)
+    out = ca.vertcat(sub(dae.outputs["taut"]), dae.S_explicit, guard, ca.jacobian(guard, dae.x).T,
+                     sub(dae.ode[1]))
+    return ca.Function("explicit", [dae.t, dae.x, dae.p], [out])
+
+
+def _p_full(pr: Problem, M, mode: int) -> np.ndarray:
+    p = np.asarray(pr.model.p_vector(pr.values, mode), float)
+    p = np.tile(p[:, None], (1, np.size(M)))
+    p[pr.F.i_M, :] = M
+    return p
+
+
+def verify(pr: Problem, sol: Solution, degree: int, substeps: int = VERIFY_SUBSTEPS) -> dict:
+    """Re-simulate the optimal control with IDAS from the initial state (see module doc).
+
+    Piecewise-constant arcs are integrated interval by interval (a restart at every torque
+    step), bang and boundary arcs in one run each.  Where the model changes mode (case 2)
+    the end of the arc is moved to where the re-simulated state crosses the mode guard.
+    """
+    ex = _explicit(pr.case, pr.option_key)
+    Mb = _bound_torque(pr, sol)
+    xk = np.array([pr.values["x0"], pr.values["v0"]], float)
+    t_now = 0.0
+    viol = 0.0
+    calls = 0
+    used_tol = [VERIFY_RTOL]
+    i_M = pr.F.i_M
+
+    def check(tg, X, M, mode):
+        nonlocal viol
+        E = np.asarray(ex.map(tg.size)(tg[None, :], X, _p_full(pr, M, mode)))
+        v = [pr.margin - E[0].min(), np.max(np.abs(M)) - pr.Mmax]
+        if pr.v_max is not None:
+            v.append(np.max(np.abs(X[1])) - pr.v_max)
+        viol = max(viol, *v)
+
+    def span(arc, t0, dur, x_start, M_val, pts):
+        """Integrate ``dur`` from ``x_start``; torque M_val (fixed kinds) or algebraic."""
+        nonlocal calls
+        calls += 1
+        kind = arc.kind if arc.kind in ("taut", "speed", "linear") else "fixed"
+        for tol in (VERIFY_RTOL,) + VERIFY_FALLBACK:
+            last = tol == VERIFY_FALLBACK[-1]
+            try:
+                with _quiet_stderr(not last):
+                    out = _span(arc, t0, dur, x_start, M_val, pts, kind, tol)
+            except RuntimeError:
+                if last:
+                    raise
+                continue
+            used_tol[0] = max(used_tol[0], tol)
+            return out
+
+    def _span(arc, t0, dur, x_start, M_val, pts, kind, tol):
+        I = _integrator(pr.case, pr.option_key, kind, pts, tol)
+        M_start = M_val[0] if kind == "linear" else M_val
+        p = np.asarray(pr.model.p_vector(dict(pr.values, M=float(M_start)), arc.mode), float)
+        S0 = float(np.asarray(ex(t0, x_start, p)).ravel()[1])
+        if kind == "linear":
+            res = I(x0=x_start, z0=S0,
+                    p=np.concatenate([np.delete(p, i_M), [M_val[0], M_val[1], t0, dur]]))
+            M = M_val[0] + (M_val[1] - M_val[0]) * np.linspace(0.0, 1.0, pts + 1)
+        elif arc.algebraic_control:
+            # consistent torque: S/ms (taut) or a (speed) is affine in M
+            row = 0 if kind == "taut" else 5
+            goal = pr.margin if kind == "taut" else 0.0
+            e0 = np.asarray(ex(t0, x_start, _p_full(pr, 0.0, arc.mode)[:, 0])).ravel()
+            e1 = np.asarray(ex(t0, x_start, _p_full(pr, 1.0, arc.mode)[:, 0])).ravel()
+            M_c = (goal - e0[row]) / (e1[row] - e0[row])
+            S_c = e0[1] + M_c * (e1[1] - e0[1])
+            res = I(x0=x_start, z0=[S_c, M_c],
+                    p=np.concatenate([np.delete(p, i_M), [t0, dur, pr.margin]]))
+            Z = np.asarray(res["zf"])
+            M = Z[1]
+        else:
+            res = I(x0=x_start, z0=S0, p=np.concatenate([p, [t0, dur]]))
+            M = np.full(pts + 1, float(M_val))
+        X = np.asarray(res["xf"])
+        return t0 + dur * np.linspace(0.0, 1.0, pts + 1), X, M
+
+    for ia, a in enumerate(sol.arcs):
+        arc = a.arc
+        nxt = sol.arcs[ia + 1].arc if ia + 1 < len(sol.arcs) else None
+        mode_change = nxt is not None and nxt.mode != arc.mode
+        h = a.duration * a.frac
+        if arc.kind == "free":
+            pieces = [(h[k], a.M[k, 0], substeps) for k in range(a.n)]
+        elif arc.kind == "linear":
+            pieces = [(h[k], (a.M[k, 0], a.M[k, -1]), substeps) for k in range(a.n)]
+        else:
+            M_val = {"upper": Mb, "lower": -Mb}.get(arc.kind, a.M[0, 0])
+            pieces = [(a.duration, M_val, a.n * substeps)]
+        for j, (dur, M_val, pts) in enumerate(pieces):
+            x_start = xk.copy()
+            tg, X, M = span(arc, t_now, dur, x_start, M_val, pts)
+            if j == len(pieces) - 1 and mode_change:
+                # the model switches mode where the guard vanishes: move the arc end there
+                for _ in range(8):
+                    E = np.asarray(ex(tg[-1], X[:, -1], _p_full(pr, M[-1], arc.mode)[:, 0])).ravel()
+                    gval, gdot = E[2], E[3] * X[1, -1] + E[4] * E[5]
+                    if abs(gval) < 1e-13 * max(1.0, pr.values["l"]) or gdot == 0.0:
+                        break
+                    dur = dur - gval / gdot
+                    tg, X, M = span(arc, t_now, dur, x_start, M_val, pts)
+            check(tg, X, M, arc.mode)
+            xk = X[:, -1]
+            t_now = float(tg[-1])
+    return dict(x_error=float(abs(xk[0] - pr.target)), v_error=float(abs(xk[1])),
+                max_path_violation=float(max(viol, 0.0)), T=float(t_now), integrator_calls=calls,
+                rtol=used_tol[0])
+
+
+# ---------------------------------------------------------------------------------------
+# the driver
+# ---------------------------------------------------------------------------------------
+def _solve(pr: Problem, arcs, fracs, guess: Callable, durations, degree, warm: Solution | None = None):
+    tr = transcription(pr.case, pr.option_key, pr.objective, arcs, degree, pr.dM_max is not None)
+    prob = pr.prob()
+    if pr.objective == "peak":
+        prob["peak_guess"] = (warm.peak if warm is not None and warm.peak is not None
+                              else float(np.max(np.abs(guess(np.linspace(0, sum(durations), 50))[3]))))
+    w0 = tr.initial(guess, durations, fracs, prob)
+    t0 = time.perf_counter()
+    sol = tr.solve(prob, fracs, w0)
+    sol.solve_s = time.perf_counter() - t0
+    return tr, sol
+
+
+def _phase_split(pr: Problem, guess: _Guess, intervals: int, kind: str) -> tuple[list[Arc], list[float]]:
+    ends = guess.phase_ends
+    starts = [0.0] + ends[:-1]
+    durs = [max(e - s, 1e-3) for s, e in zip(starts, ends)]
+    tot = sum(durs)
+    ns = [max(5, int(round(intervals * dd / tot))) for dd in durs]
+    if len(ns) > 1:
+        ns[-1] = max(5, intervals - sum(ns[:-1]))
+    else:
+        ns = [intervals]
+    return [Arc(m, n, kind) for m, n in zip(pr.modes, ns)], durs
+
+
+def _order(sol: Solution, degree: int, objective: str) -> int:
+    """Convergence order of the objective expected from the arc kinds: with a free torque,
+    1 for ``time``/``peak`` (bang and boundary arcs left inside free arcs, e.g. with a rate
+    bound, cost O(h)), else 2 piecewise constant and 4 piecewise linear; with bang and
+    boundary arcs only, that of Radau IIA at the mesh points, 2 d - 1."""
+    kinds = {a.arc.kind for a in sol.arcs}
+    if kinds & set(INTERIOR_KINDS):
+        if objective != "effort":
+            return 1
+        return 2 if "free" in kinds else 4
+    return 2 * degree - 1
+
+
+def _objective_tol(tol: float | None, sol: Solution) -> float:
+    if tol is not None:
+        return float(tol)
+    return TOL_CONSTANT if any(a.arc.kind == "free" for a in sol.arcs) else TOL
+
+
+def _min_time(pr: Problem, intervals: int, degree: int, refine: bool = True) -> float | None:
+    """Minimum final time under the same bounds (``refine=False``: of the first, uniform
+    piecewise-constant mesh, an upper estimate)."""
+    extra = {k: v for k, v in (("v_max", pr.v_max), ("dM_max", pr.dM_max)) if v is not None}
+    res = optimize(pr.case, "time", params=pr.model_params(target=pr.target, Mmax=pr.Mmax,
+                                                            taut_margin=pr.margin, **extra),
+                   intervals=intervals, degree=degree, verify_result=False, refine=refine)
+    return res.T if res.status == "optimal" else None
+
+
+def _check_final_time(pr: Problem, intervals: int, degree: int) -> None:
+    """A fixed T must not be shorter than the minimum time (checked before the solve: an
+    infeasible NLP costs IPOPT its whole iteration budget)."""
+    if pr.target == pr.values["x0"] and pr.values["v0"] == 0.0:
+        return
+    T_est = _min_time(pr, intervals, degree, refine=False)
+    if T_est is not None and pr.T >= T_est:
+        return
+    T_min = _min_time(pr, intervals, degree, refine=True)
+    if T_min is not None and pr.T < T_min * (1 + 1e-9):
+        raise InfeasibleError("T", f"T = {pr.T:g} s is shorter than the minimum hoisting time "
+                              f"{T_min:.9g} s for Mmax = {pr.Mmax:g} N m and taut_margin = "
+                              f"{pr.margin:g} N/kg (to target {pr.target:g} m)")
+
+
+def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = None,
+             bounds: Mapping[str, Any] | None = None, intervals: int = 100, degree: int = 3, *,
+             tol: float | None = None, state_tol: float = STATE_TOL, path_tol: float = PATH_TOL,
+             refine: bool = True, max_refinements: int = MAX_REFINEMENTS,
+             verify_result: bool = True, control: str = "constant",
+             max_intervals: int = MAX_INTERVALS):
+    """Solve an optimal hoisting problem; return :class:`~winchocp.results.OptimalResult`.
+
+    ``case``: ``ex1`` .. ``ex4``.  ``objective``: ``time`` (min T), ``effort`` (min of the
+    integral of M^2 over a fixed ``T``) or ``peak`` (min max |M| over a fixed ``T``).
+    ``params``: model parameters and options (paper data by default) and the problem's
+    parameters ``Mmax`` (80 N m), ``T`` (per case, :data:`DEFAULT_T`), ``target`` (l),
+    ``taut_margin`` (0 N/kg), ``v_max``, ``dM_max`` (unbounded); the latter may also be
+    given in ``bounds``.  ``intervals``, ``degree``: the first, uniform Radau IIA mesh.
+
+    ``refine`` (default): detect the arc structure, re-solve with the switching times as
+    unknowns and double the arc meshes until the objective is converged to ``tol``
+    (relative, estimated) and the IDAS re-simulation meets ``state_tol`` (m, m/s) and
+    ``path_tol``, at most ``max_refinements`` times.  With ``dM_max`` the torque stays
+    piecewise constant everywhere and only the mesh is refined.
+    """
+    from .results.optimal import OptimalResult
+
+    t_start = time.perf_counter()
+    if not isinstance(intervals, (int, np.integer)) or isinstance(intervals, bool) or intervals < 2:
+        raise ParameterError("intervals", f"{intervals!r} is not a valid number of intervals",
+                             "an integer >= 2")
+    if not isinstance(degree, (int, np.integer)) or isinstance(degree, bool) or not 1 <= degree <= 9:
+        raise ParameterError("degree", f"{degree!r} is not a valid collocation degree",
+                             "an integer in [1, 9]")
+    if control not in CONTROL_KINDS:
+        raise ParameterError("control", f"{control!r} is not a torque representation",
+                             " or ".join(CONTROL_KINDS))
+    pr = _setup(case, objective, params, bounds)
+    if pr.T is not None:
+        _check_final_time(pr, int(intervals), degree)
+    guess = _simulated_guess(pr)
+    arcs, durs = _phase_split(pr, guess, int(intervals), CONTROL_KINDS[control])
+    fracs = _uniform(arcs)
+    tr, sol = _solve(pr, arcs, fracs, guess, durs, degree)
+    iterations, solve_s = sol.iterations, sol.solve_s
+    history = [dict(stage="uniform", intervals=sum(a.intervals for a in arcs),
+                    objective=sol.objective, status=sol.status, iterations=sol.iterations)]
+    if not sol.success:
+        _explain_failure(pr, sol, intervals, degree)
+    best = (tr, sol, fracs)
+    refinements = 0
+    converged = not refine
+    message = ""
+    ver = None
+    if refine and sol.success:
+        struct = _simplify(_structure(pr, sol, degree)) if pr.dM_max is None else None
+        if struct is not None and any(kind != "free" for _m, kind, *_ in struct):
+            arcs2 = _arcs_from_structure(struct, control)
+            durs2 = [t1 - t0 for _m, _k, t0, t1, _n in struct]
+            fracs2 = _uniform(arcs2)
+            g2 = _solution_guess(sol, tr.tau)
+            # free arcs: mesh equidistributed for the torque variation of the first solve
+            for i, (mode, kind, t0, t1, n) in enumerate(struct):
+                if kind == "free":
+                    fracs2[i] = _free_fracs_from(sol, t0, t1, arcs2[i].intervals)
+            tr2, sol2 = _solve(pr, arcs2, fracs2, g2, durs2, degree, warm=sol)
+            iterations += sol2.iterations
+            solve_s += sol2.solve_s
+            history.append(dict(stage="structured", intervals=sum(a.intervals for a in arcs2),
+                                objective=sol2.objective, status=sol2.status,
+                                iterations=sol2.iterations,
+                                arcs=[(a.kind, a.mode) for a in arcs2]))
+            if sol2.success:
+                best = (tr2, sol2, fracs2)
+            else:
+                message = (f"the structured re-solve ({'-'.join(a.kind for a in arcs2)}) failed "
+                           f"({sol2.status}); the piecewise-constant mesh was refined instead. ")
+        tr_c, sol_c, fr_c = best
+        prev = None
+        for level in range(max_refinements + 1):
+            if level > 0:
+                if 2 * sum(a.intervals for a in tr_c.arcs) > max_intervals:
+                    message += (f"stopped at {sum(a.intervals for a in tr_c.arcs)} intervals "
+                                f"(max_intervals = {max_intervals}). ")
+                    break
+                arcs_n = [Arc(a.mode, 2 * a.intervals, a.kind) for a in tr_c.arcs]
+                fr_n = []
+                for a_old, a_sol in zip(tr_c.arcs, sol_c.arcs):
+                    if a_old.kind in INTERIOR_KINDS:
+                        fr_n.append(_equidistributed(a_sol, 2 * a_old.intervals))
+                    else:
+                        fr_n.append(np.full(2 * a_old.intervals, 1.0 / (2 * a_old.intervals)))
+                g_n = _solution_guess(sol_c, tr_c.tau)
+                durs_n = [a.duration for a in sol_c.arcs]
+                tr_n, sol_n = _solve(pr, arcs_n, fr_n, g_n, durs_n, degree, warm=sol_c)
+                iterations += sol_n.iterations
+                solve_s += sol_n.solve_s
+                refinements += 1
+                history.append(dict(stage=f"refinement {level}", intervals=sum(a.intervals for a in arcs_n),
+                                    objective=sol_n.objective, status=sol_n.status,
+                                    iterations=sol_n.iterations))
+                if not sol_n.success:
+                    message += f"refinement {level} failed ({sol_n.status}); kept the previous mesh. "
+                    break
+                prev = sol_c
+                tr_c, sol_c, fr_c = tr_n, sol_n, fr_n
+            est = math.inf
+            if prev is not None:
+                p = _order(sol_c, degree, pr.objective)
+                est = abs(sol_c.objective - prev.objective) / (2.0**p - 1.0) / max(abs(sol_c.objective), 1e-300)
+            tol_eff = _objective_tol(tol, sol_c)
+            history[-1].update(error_estimate=est)
+            if est > tol_eff:
+                continue
+            # the objective has converged: check the states and path by re-simulation
+            if not verify_result:
+                converged = True
+                break
+            ver_prev, ver = ver, verify(pr, sol_c, degree)
+            history[-1].update(verification=ver)
+            if (ver["x_error"] <= state_tol and ver["v_error"] <= state_tol
+                    and ver["max_path_violation"] <= path_tol):
+                converged = True
+                break
+            worst = max(ver["x_error"] / state_tol, ver["v_error"] / state_tol,
+                        ver["max_path_violation"] / path_tol)
+            if ver_prev is not None:
+                worst_prev = max(ver_prev["x_error"] / state_tol, ver_prev["v_error"] / state_tol,
+                                 ver_prev["max_path_violation"] / path_tol)
+                if worst > 0.5 * worst_prev:
+                    message += ("the re-simulation errors stopped decreasing with the mesh (limited "
+                                "by the integrator and the conditioning of the open-loop hoist). ")
+                    break
+        else:
+            message += (f"mesh tolerances not met after {max_refinements} refinements "
+                        f"(objective error estimate {est:.2g}, tol {_objective_tol(tol, sol_c):g}). ")
+        best = (tr_c, sol_c, fr_c)
+    tr_f, sol_f, _ = best
+    if verify_result and ver is None:
+        ver = verify(pr, sol_f, degree)
+    if ver is None:
+        ver = dict(x_error=math.nan, v_error=math.nan, max_path_violation=math.nan)
+    wall = time.perf_counter() - t_start
+    return _result(OptimalResult, pr, tr_f, sol_f, degree, refinements, iterations, wall, ver,
+                   converged, dict(tol=_objective_tol(tol, sol_f), state_tol=state_tol,
+                                   path_tol=path_tol), history,
+                   message.strip())
+
+
+def _free_fracs_from(sol: Solution, t0: float, t1: float, n: int) -> np.ndarray:
+    """Equidistributed fractions for a free arc [t0, t1] from the torque of ``sol``."""
+    for a in sol.arcs:
+        if a.t0 - 1e-12 <= t0 and t1 <= a.t_end + 1e-12:
+            b = a.breaks
+            k0 = int(np.searchsorted(b, t0, side="right") - 1)
+            k1 = int(np.searchsorted(b, t1, side="left"))
+            k0, k1 = max(k0, 0), min(max(k1, k0 + 1), a.n)
+            if k1 - k0 >= 3:
+                sub = ArcSolution(arc=Arc(a.arc.mode, k1 - k0, a.arc.kind), t0=float(b[k0]),
+                                  duration=float(b[k1] - b[k0]),
+                                  frac=np.diff(b[k0:k1 + 1]) / (b[k1] - b[k0]),
+                                  X=a.X, S=a.S[k0:k1], M=a.M[k0:k1], taut=a.taut[k0:k1])
+                return _equidistributed(sub, n)
+    return np.full(n, 1.0 / n)
+
+
+def _explain_failure(pr: Problem, sol: Solution, intervals: int, degree: int) -> None:
+    """Turn an IPOPT failure of the first solve into an explanation where one is known."""
+    if sol.status in ("Infeasible_Problem_Detected", "Local_Infeasibility", "Restoration_Failed"):
+        raise InfeasibleError("Mmax", f"no torque profile with |M| <= {pr.Mmax:g} N m reaches "
+                              f"x = {pr.target:g} m at rest under the constraints (IPOPT: "
+                              f"{sol.status})")
+
+
+# ---------------------------------------------------------------------------------------
+# the result
+# ---------------------------------------------------------------------------------------
+def _result(cls, pr, tr, sol, degree, refinements, iterations, wall, ver, converged, tols,
+            history, message):
+    from .results.optimal import MeshInfo, Verification
+
+    F = pr.F
+    tau = tr.tau
+    d = degree
+    ts, xs, vs, Ss, Ms, modes = [], [], [], [], [], []
+    arcs = []
+    for a in sol.arcs:
+        tn = a.node_times(tau).ravel()
+        X = a.node_states(d).reshape(2, -1)
+        ts.append(tn); xs.append(X[0]); vs.append(X[1]); Ss.append(a.S.ravel()); Ms.append(a.M.ravel())
+        modes.append(np.full(tn.size, a.arc.mode))
+        arcs.append((a.arc.kind, a.arc.mode, float(a.t0), float(a.t_end), a.arc.intervals))
+    t = np.concatenate(ts)
+    x, v, S, M = (np.concatenate(z) for z in (xs, vs, Ss, Ms))
+    mode = np.concatenate(modes)
+    outs = _outputs_at(pr, t, x, v, S, M, mode)
+    switching = tuple(float(arcs[i][3]) for i in range(len(arcs) - 1) if arcs[i][0] != arcs[i + 1][0])
+    mode_sw = tuple(float(arcs[i][3]) for i in range(len(arcs) - 1) if arcs[i][1] != arcs[i + 1][1])
+    status = "optimal" if sol.status == "Solve_Succeeded" else sol.status
+    mesh = MeshInfo(intervals=int(sum(a.arc.intervals for a in sol.arcs)), degree=int(degree),
+                    refinements=int(refinements))
+    params = {k: float(val) for k, val in pr.values.items() if k != "M"}
+    params.update(Mmax=pr.Mmax, target=pr.target, taut_margin=pr.margin)
+    if pr.T is not None:
+        params["T"] = pr.T
+    if pr.v_max is not None:
+        params["v_max"] = pr.v_max
+    if pr.dM_max is not None:
+        params["dM_max"] = pr.dM_max
+    verification = Verification(x_error=float(ver["x_error"]), v_error=float(ver["v_error"]),
+                                max_path_violation=float(ver["max_path_violation"]))
+    Mb = _bound_torque(pr, sol)
+    sampler = _Sampler(pr, sol, tau, Mb)
+    return cls(case=pr.case, objective=pr.objective, status=status, T=float(sol.T),
+               objective_value=float(sol.objective), iterations=int(iterations),
+               solve_s=float(wall), switching_times=switching, mesh=mesh,
+               verification=verification, params=params, options=dict(pr.options),
+               t=t, x=x, v=v, S=S, M=M, omega=outs["omega"], r=outs["r"], taut=outs["taut"],
+               mode=mode, arcs=tuple(arcs), mode_switch_times=mode_sw, converged=bool(converged),
+               tolerances=tols, history=tuple(history), message=message, _sampler=sampler)
+
+
+def _outputs_at(pr: Problem, t, x, v, S, M, mode) -> dict:
+    F = pr.F
+    P = np.vstack([_p_full(pr, M, 0)[:-1], mode[None, :]])
+    out = np.asarray(F.outputs.map(t.size)(t[None, :], np.vstack([x, v]), S[None, :], P))
+    return {name: out[i] for i, name in enumerate(F.names)}
+
+
+class _Sampler:
+    """Evaluates the collocation solution at arbitrary times (see OptimalResult.sample)."""
+
+    def __init__(self, pr: Problem, sol: Solution, tau: np.ndarray, Mb: float):
+        self.pr, self.tau, self.Mb = pr, tau, Mb
+        self.arcs = sol.arcs
+        self.d = tau.size - 1
+
+    def __call__(self, name: str, t: np.ndarray) -> np.ndarray:
+        t = np.atleast_1d(t).astype(float)
+        pr, d = self.pr, self.d
+        x = np.empty(t.size); v = np.empty(t.size); M = np.empty(t.size); mode = np.empty(t.size)
+        T = self.arcs[-1].t_end
+        if np.any(t < -1e-12) or np.any(t > T + 1e-9 * max(1.0, T)):
+            raise ParameterError("t", "outside the optimal trajectory", f"0 <= t <= T = {T:.6g} s")
+        for i, ti in enumerate(t):
+            a = next((a for a in self.arcs if ti <= a.t_end + 1e-14), self.arcs[-1])
+            b = a.breaks
+            k = int(np.clip(np.searchsorted(b, ti, side="right") - 1, 0, a.n - 1))
+            s = (ti - b[k]) / (b[k + 1] - b[k])
+            L = lagrange_matrix(self.tau, np.array([s]))[0]
+            X = a.X[:, k * d: k * d + d + 1]
+            x[i], v[i] = X @ L
+            M[i] = a.M[k] @ L if a.arc.kind not in ("free", "upper", "lower") else a.M[k, 0]
+            mode[i] = a.arc.mode
+        if name in ("x", "v", "M", "mode"):
+            return {"x": x, "v": v, "M": M, "mode": mode}[name]
+        F = pr.F
+        P = np.vstack([_p_full(pr, M, 0)[:-1], mode[None, :]])
+        S = np.asarray(F.tension.map(t.size)(t[None, :], np.vstack([x, v]), 0.0, P)).ravel()
+        if name == "S":
+            return S
+        if name not in F.names:
+            raise ParameterError(name, "unknown output", ", ".join(("x", "v", "M", "S") + F.names))
+        return _outputs_at(pr, t, x, v, S, M, mode)[name]

@@ -1,0 +1,86 @@
+"""Figures of optimal hoisting profiles.  matplotlib is imported inside the functions only."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .fileio import save_figure
+
+#: shading of the arcs by kind
+ARC_COLORS = {"taut": "tab:red", "speed": "tab:green", "upper": "tab:blue", "lower": "tab:purple"}
+ARC_LABELS = {"taut": "S = 0 arc (S/ms = taut_margin)", "speed": "|v| = v_max arc",
+              "upper": "M = +bound", "lower": "M = -bound"}
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_optimal(result, path, samples: int = 600) -> Path:
+    """Four panels against t -- torque M, wound length x, speed v, tension S (with S/ms) --
+    the boundary arcs of the taut-rope constraint shaded, switching times marked.  Returns
+    the path of the PNG written."""
+    plt = _pyplot()
+    T = result.T
+    tf = np.linspace(0.0, T, samples)
+    # sample each arc separately so that torque steps at junctions stay sharp
+    x, v, S, taut = (result.sample(n, tf) for n in ("x", "v", "S", "taut"))
+    fig, axes = plt.subplots(4, 1, figsize=(8.5, 9.0), sharex=True)
+    axM, axx, axv, axS = axes
+    axM.step(result.t, result.M, where="post", lw=1.3, color="k")
+    Mmax = result.params.get("Mmax")
+    if Mmax is not None:
+        for sgn in (1, -1):
+            axM.axhline(sgn * Mmax, color="0.5", ls="--", lw=0.8)
+    axM.set_ylabel("M, torque [N m]")
+    axx.plot(tf, x, lw=1.4)
+    axx.axhline(result.params.get("target", result.params.get("l", np.nan)), color="0.5",
+                ls="--", lw=0.8)
+    axx.set_ylabel("x, wound length [m]")
+    axv.plot(tf, v, lw=1.4)
+    if result.params.get("v_max") is not None:
+        axv.axhline(result.params["v_max"], color="0.5", ls="--", lw=0.8)
+    axv.set_ylabel("v [m/s]")
+    axS.plot(tf, S, lw=1.4, label="S [N]")
+    axS.axhline(0.0, color="0.5", ls="--", lw=0.8)
+    axS.set_ylabel("S, rope tension [N]")
+    axT = axS.twinx()
+    axT.plot(tf, taut, lw=1.0, color="tab:orange", ls="-.", label="S/ms [N/kg]")
+    axT.set_ylabel("S/ms [N/kg]", color="tab:orange")
+    seen = set()
+    for kind, _mode, t0, t1, _n in result.arcs:
+        if kind not in ARC_COLORS:
+            continue
+        for ax in axes:
+            ax.axvspan(t0, t1, color=ARC_COLORS[kind], alpha=0.10 if kind == "taut" else 0.05,
+                       lw=0, label=ARC_LABELS[kind] if (ax is axM and kind not in seen) else None)
+        seen.add(kind)
+    for ts in result.switching_times:
+        for ax in axes:
+            ax.axvline(ts, color="0.4", lw=0.7, ls=":")
+    for ts in getattr(result, "mode_switch_times", ()):
+        for ax in axes:
+            ax.axvline(ts, color="tab:brown", lw=0.7, ls="-.")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    if seen:
+        axM.legend(loc="best", fontsize=7)
+    axS.set_xlabel("t [s]")
+    ver = result.verification
+    sw = ", ".join(f"{s:.6g}" for s in result.switching_times) or "none"
+    fig.suptitle(
+        f"case {result.case}, objective {result.objective}: {result.status}, T = {T:.8g} s, "
+        f"objective = {result.objective_value:.8g}\nswitching times {sw} s; re-simulation "
+        f"x_error {ver.x_error:.1e} m, v_error {ver.v_error:.1e} m/s, path violation "
+        f"{ver.max_path_violation:.1e}", fontsize=9)
+    fig.tight_layout()
+    try:
+        return save_figure(fig, path)
+    finally:
+        plt.close(fig)

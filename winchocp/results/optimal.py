@@ -1,0 +1,154 @@
+"""The result of an optimal-control solve: :class:`OptimalResult`."""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .base import jsonable
+
+#: The keys of :meth:`OptimalResult.to_dict` (the CLI's JSON), in order.
+JSON_FIELDS = ("case", "objective", "status", "T", "objective_value", "iterations", "solve_s",
+               "switching_times", "mesh", "verification")
+
+
+@dataclass(frozen=True)
+class Verification:
+    """IDAS re-simulation of the optimal control: ``x_error`` = |x(T) - target| (m),
+    ``v_error`` = |v(T)| (m/s), ``max_path_violation`` (N/kg or N m, see OptimalResult)."""
+
+    x_error: float
+    v_error: float
+    max_path_violation: float
+
+    def __getitem__(self, name: str) -> float:
+        return getattr(self, name)
+
+    def to_dict(self) -> dict:
+        return {"x_error": jsonable(self.x_error), "v_error": jsonable(self.v_error),
+                "max_path_violation": jsonable(self.max_path_violation)}
+
+
+@dataclass(frozen=True)
+class MeshInfo:
+    """The final mesh: total ``intervals``, collocation ``degree``, number of ``refinements``."""
+
+    intervals: int
+    degree: int
+    refinements: int
+
+    def __getitem__(self, name: str) -> int:
+        return getattr(self, name)
+
+    def to_dict(self) -> dict:
+        return {"intervals": self.intervals, "degree": self.degree, "refinements": self.refinements}
+
+
+@dataclass(frozen=True, eq=False)
+class OptimalResult:
+    """An optimal torque profile and its trajectory.
+
+    ``T`` (s) is the final time, ``objective_value`` the optimum (s for ``time``,
+    N^2 m^2 s for ``effort``, N m for ``peak``).  ``status`` is ``optimal`` when IPOPT
+    converged on the final mesh, else IPOPT's return status; ``converged`` tells whether the
+    mesh refinement also met its tolerances (``tolerances``), ``message`` says why not.
+
+    Arrays are on the collocation grid: every interval contributes its start (right limit
+    of the torque) and its Radau points, so a torque step appears as two entries at the
+    same time.  ``t`` (s), ``x`` (m), ``v`` (m/s), ``S`` (N), ``M`` (N m), ``omega``
+    (rad/s), ``r`` (m), ``taut`` (S/ms, N/kg), ``mode``.  :meth:`sample` evaluates any
+    model output at any times from the collocation polynomials.
+
+    ``arcs`` lists the arc structure: ``(kind, mode, t_start, t_end, intervals)`` with kind
+    ``upper``/``lower`` (|M| at its bound), ``taut`` (boundary arc S/ms = taut_margin),
+    ``speed`` (|v| = v_max) or ``free`` (piecewise-constant torque).  ``switching_times``
+    are the junctions where the kind changes.  ``verification`` holds the IDAS
+    re-simulation of the optimal control from the initial state: ``x_error``
+    = |x(T) - target| (m), ``v_error`` = |v(T)| (m/s), ``max_path_violation`` (largest
+    violation of S/ms >= taut_margin in N/kg, |M| <= Mmax in N m and, if set, |v| <= v_max
+    in m/s, on a fine grid).
+    """
+
+    case: str
+    objective: str
+    status: str
+    T: float
+    objective_value: float
+    iterations: int
+    solve_s: float
+    switching_times: tuple
+    mesh: MeshInfo
+    verification: Verification
+    params: dict
+    options: dict
+    t: np.ndarray
+    x: np.ndarray
+    v: np.ndarray
+    S: np.ndarray
+    M: np.ndarray
+    omega: np.ndarray
+    r: np.ndarray
+    taut: np.ndarray
+    mode: np.ndarray
+    arcs: tuple
+    mode_switch_times: tuple = ()
+    converged: bool = True
+    tolerances: dict = field(default_factory=dict)
+    history: tuple = ()
+    message: str = ""
+    _sampler: Any = field(default=None, repr=False, compare=False)
+
+    # -- evaluation -------------------------------------------------------------------------
+    def sample(self, name: str, t) -> np.ndarray:
+        """Model output ``name`` (``x``, ``v``, ``M``, ``S`` or any DAE output) at times ``t``."""
+        if self._sampler is None:
+            raise RuntimeError("this result carries no sampler")
+        return self._sampler(name, np.asarray(t, float))
+
+    def torque_schedule(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(t_breaks, values)`` if the torque is piecewise constant everywhere, else None."""
+        if any(arc[0] in ("taut", "speed", "linear") for arc in self.arcs):
+            return None
+        d1 = self.mesh.degree + 1             # every interval has d + 1 grid entries
+        return np.append(self.t[::d1], self.T), self.M[::d1].copy()
+
+    # -- serialisation ------------------------------------------------------------------------
+    def to_dict(self, trajectory: bool = False) -> dict:
+        """The JSON fields of the CLI; ``trajectory=True`` adds the grid arrays and arcs."""
+        out = {name: jsonable(getattr(self, name)) for name in JSON_FIELDS}
+        if trajectory:
+            for name in ("t", "x", "v", "S", "M", "omega", "r", "taut", "mode"):
+                out[name] = jsonable(getattr(self, name))
+            out["arcs"] = [dict(kind=k, mode=m, t_start=a, t_end=b, intervals=n)
+                           for k, m, a, b, n in self.arcs]
+            out["mode_switch_times"] = jsonable(self.mode_switch_times)
+            out["params"] = jsonable(self.params)
+            out["options"] = jsonable(self.options)
+            out["converged"] = self.converged
+            out["message"] = self.message
+        return out
+
+    def to_json(self, indent: int | None = None, trajectory: bool = False) -> str:
+        return json.dumps(self.to_dict(trajectory=trajectory), indent=indent)
+
+    def summary(self) -> str:
+        ver, mesh = self.verification, self.mesh
+        sw = ", ".join(f"{s:.9g}" for s in self.switching_times) or "none"
+        lines = [
+            f"case {self.case}, objective {self.objective}: {self.status}"
+            + ("" if self.converged else " (mesh tolerance not met)"),
+            f"  T = {self.T:.10g} s, objective = {self.objective_value:.10g}",
+            f"  switching times: {sw}",
+            "  arcs: " + ", ".join(f"{k}[{a:.6g}, {b:.6g}]" for k, _m, a, b, _n in self.arcs),
+            f"  mesh: {mesh.intervals} intervals, degree {mesh.degree}, "
+            f"{mesh.refinements} refinements; {self.iterations} IPOPT iterations, "
+            f"{self.solve_s:.3f} s",
+            f"  re-simulation (IDAS): x_error = {ver.x_error:.3g} m, "
+            f"v_error = {ver.v_error:.3g} m/s, path violation = "
+            f"{ver.max_path_violation:.3g}",
+        ]
+        if self.message:
+            lines.append("  " + self.message)
+        return "\n".join(lines)
