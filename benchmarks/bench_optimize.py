@@ -158,8 +158,7 @@ def run_rockit(objective: str, changed: float):
 # -- plain Opti --------------------------------------------------------------------------------
 def run_opti(objective: str, changed: float):
     t0 = time.perf_counter()
-    tau = np.array([0.0] + list(ca.collocation_points(DEGREE, "radau")))
-    C = collocation.radau(DEGREE)[1]
+    C = collocation.radau(DEGREE)[1]     # Lagrange derivative matrix on 0 + Radau points
     opti = ca.Opti()
     Mmax, Tfix = opti.parameter(), opti.parameter()
     X = opti.variable(2, N * DEGREE + 1)

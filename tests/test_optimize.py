@@ -136,8 +136,9 @@ def test_effort_case1_T15_matches_the_optimality_conditions():
     assert res.status == "optimal" and res.T == 15.0
     assert abs(res.objective_value - J_ref) / J_ref < 1e-5
     assert res.objective_value >= J_ref * (1 - 1e-9)         # a restricted control class
-    # the torque is at its bound until the junction of the reference
+    # the torque is at its bound until the junction of the reference; the reported switch
     assert np.all(res.sample("M", np.linspace(0.0, 0.95 * ts_ref, 20)) > MMAX - 1e-4)
+    assert len(res.switching_times) == 1 and abs(res.switching_times[0] - ts_ref) < 1e-3
     lin = optimize("ex1", "effort", params={"T": 15.0}, control="linear", verify_result=False)
     assert abs(lin.objective_value - J_ref) / J_ref < 1e-7
 
@@ -212,6 +213,36 @@ def test_peak_is_the_inverse_of_time():
     assert abs(back.T - 6.0) < 1e-6
 
 
+def reference_peak(T: float) -> tuple[float, tuple]:
+    """Min max |M| over T for case 1: +P, free fall (S = 0) until M = -P can brake without
+    slackening the rope (r g (mb + Mb/2) >= P), then -P to rest at x = l."""
+    from scipy.integrate import quad
+
+    def final_time(P):
+        x2 = (P / (r * g) - Mb / 2) * l / m
+        c1, c3 = ALPHA * P - BETA, -ALPHA * P - BETA
+        v3sq = lambda x: 2 * (c3 * (x - l) + K / 2 * (x * x - l * l))  # noqa: E731
+        v2 = math.sqrt(v3sq(x2))
+        x1 = brentq(lambda x: 2 * c1 * x + K * x * x - 2 * g * (x2 - x) - v2 * v2, 0, x2,
+                    xtol=1e-15)
+        v1 = math.sqrt(2 * c1 * x1 + K * x1 * x1)
+        t1 = math.acosh(1 + K * x1 / c1) / math.sqrt(K)
+        t2 = t1 + (v1 - v2) / g
+        return t2 + quad(lambda x: 1 / math.sqrt(v3sq(x)), x2, l, limit=200)[0], (t1, t2)
+
+    P = brentq(lambda P: final_time(P)[0] - T, m * g * r + 0.25, 60.0, xtol=1e-13)
+    return P, final_time(P)[1]
+
+
+def test_peak_case1_has_a_short_slack_limited_arc():
+    P_ref, sw_ref = reference_peak(8.0)
+    res = optimize("ex1", "peak")                     # default T = 8 s
+    assert res.T == 8.0 and [a[0] for a in res.arcs] == ["upper", "taut", "lower"]
+    assert abs(res.objective_value - P_ref) / P_ref < 1e-8
+    assert np.allclose(res.switching_times, sw_ref, atol=1e-6)
+    _check_verified(res)
+
+
 def test_nlp_is_built_once_and_reused():
     from winchocp import collocation
 
@@ -265,3 +296,13 @@ def test_cli_json_and_exit_codes(capsys, tmp_path):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Mmax" in err
     assert main(["optimize", "ex1", "--objective", "effort", "--set", "T=2"]) == 2
+
+
+def test_model_options_reach_the_transcription():
+    """The NLP is the option set's own DAE: the mistaken differentiated inertia of Fig. 3
+    (a drag (m/l) r v^2) makes the optimal hoist slower; re-simulation uses the same DAE."""
+    base = optimize("ex1", "time", verify_result=False)
+    res = optimize("ex1", "time", params={"differentiate_inertia": True})
+    assert res.options["differentiate_inertia"] is True
+    assert res.T > base.T + 0.1
+    _check_verified(res)

@@ -3,29 +3,36 @@
 The transcription is built from the model's own symbolic DAE (``dae.ode`` and ``dae.alg``):
 no equation of motion is restated here.  The torque ``M`` is put into the ``M`` slot of the
 DAE parameter vector, and the rope tension ``S`` is an algebraic unknown at every Radau
-collocation point (and at the start of every interval, where the interval's control begins
-to act, so that the taut-rope constraint is also imposed at the jump of a piecewise-constant
-torque).
+collocation point -- and at the start of every interval, where the interval's torque begins
+to act, so that the taut-rope constraint S/ms >= taut_margin (the model's ``taut`` output)
+also holds at the step of a piecewise-constant torque.
 
 A problem is a sequence of *arcs*.  Each arc has a model mode (case ``ex2``: 0 ground,
 1 hanging), a number of collocation intervals, a free duration and a *kind* that says how
 the torque is represented on it:
 
-``free``   piecewise constant, one decision variable per interval (the default);
-``upper``  ``M = +Mb`` and ``lower`` ``M = -Mb`` (bang arcs; ``Mb`` is ``Mmax``, or the
-           peak variable for the ``peak`` objective);
-``taut``   a boundary arc of the path constraint: ``M`` is an algebraic unknown at every
-           point, fixed by ``S/ms = taut_margin`` (index 1: the tension depends on ``M``);
-``speed``  a boundary arc of the speed bound: ``M`` algebraic, fixed by ``a = 0``.
+``free``    piecewise constant, one unknown per interval (the default);
+``linear``  continuous piecewise linear, one unknown per mesh point;
+``upper``   ``M = +Mb`` and ``lower`` ``M = -Mb`` (bang arcs; ``Mb`` is ``Mmax``, or the
+            peak variable of the ``peak`` objective);
+``taut``    a boundary arc of the path constraint: ``M`` is an algebraic unknown at every
+            node, fixed by ``S/ms = taut_margin`` (index 1: the tension depends on ``M``);
+``speed``   a boundary arc of the speed bound: ``M`` algebraic, fixed by ``a = 0``.
 
-A uniform single-arc problem (one ``free`` arc per mode) is the first solve; once its arc
-structure is detected, the arcs become separate phases whose durations, i.e. the switching
-times, are decision variables (see :mod:`winchocp.optimize`).
+The first solve has one ``free`` arc per mode; once its arc structure is detected the arcs
+become phases of their own whose durations -- the switching times -- are unknowns (see
+:mod:`winchocp.optimize`).  Case ``ex2`` changes mode where its mode guard vanishes
+(x = l - h), imposed at the junction of the two phases.
 
-Everything that is a number of the problem -- physical parameters, ``Mmax``, the mesh
-distribution inside each arc, ``taut_margin``, ``target``, ``T``, ``v_max``, ``dM_max`` -- is
-an NLP parameter or a bound given at solve time, so one :class:`Transcription` (cached by
-case, option set, objective, arc structure and degree) serves every such value.
+The equations of one interval are a single SX function mapped over each arc's mesh inside
+an MX graph; meshes up to :data:`EXPAND_LIMIT` intervals are expanded to SX for IPOPT (fast
+evaluations), larger ones stay mapped (constant build time).  Interval end times are
+unknowns tied to the arc durations by linear constraints, so every nonlinear equation
+involves one interval only and the KKT matrix stays banded.  Everything that is a number of
+the problem -- physical parameters, ``Mmax``, the mesh distribution inside each arc,
+``taut_margin``, ``target``, ``T``, ``v_max``, ``dM_max`` -- is an NLP parameter or a bound
+given at solve time, so one :class:`Transcription` (cached by case, option set, objective,
+arc structure and degree) serves all such values.
 """
 from __future__ import annotations
 

@@ -12,26 +12,32 @@ optional |v| <= ``v_max`` and torque-rate bound ``dM_max``.
 
 Method (see :mod:`winchocp.collocation` for the transcription):
 
-1. a feasible constant-torque simulation (:func:`winchocp.simulate.simulate`) gives the
-   initial guess;
-2. a first solve on a uniform mesh with a piecewise-constant torque, one arc per model mode
-   (case ``ex2``: ground, then hanging, the junction at x = l - h with free phase
-   durations);
+1. a constant torque that hoists, simulated with IDAS (:func:`winchocp.simulate.simulate`),
+   gives the initial guess (stretched to T when T is fixed);
+2. a first solve on a uniform mesh, one arc per model mode (case ``ex2``: ground, then
+   hanging, the junction at x = l - h with free phase durations);
 3. the arc structure is read from that solution -- torque at a bound (``upper``/``lower``),
    boundary arc of the taut-rope constraint (``taut``), of the speed bound (``speed``) or
-   interior (``free``) -- and the problem is re-solved with every arc a phase of its own,
-   the switching times being decision variables: bang arcs have the bound torque, boundary
-   arcs the torque that keeps the constraint active (an algebraic unknown of the DAE at every
-   collocation point), interior arcs a piecewise-constant torque on a mesh equidistributed
-   for the torque's variation;
-4. the arc meshes are doubled until the objective changes by less than ``tol`` (relative,
-   error estimate from successive meshes and the expected order) and the re-simulation
-   below passes ``state_tol`` and ``path_tol``.
+   interior -- and the problem is re-solved with every arc a phase of its own, the
+   switching times being unknowns: bang arcs carry the bound torque, boundary arcs the
+   torque that keeps the constraint active (an algebraic unknown at every node), interior
+   arcs the chosen torque representation on a mesh equidistributed for its variation (a
+   bang arc next to an interior arc stays part of it: its junction is then reported from
+   where the torque meets the bound);
+4. the arc meshes are doubled until the objective error estimate is below ``tol`` and the
+   re-simulation passes ``state_tol`` and ``path_tol``.
 
-Verification: the optimal control -- the piecewise-constant or bound torque, and on
+For case 1 ``time`` the structure is full torque, then the S = 0 arc (the hanging rope falls
+freely); with 10 intervals per arc T is right to ~1e-9 relative.
+
+Verification: the optimal control -- the piecewise-constant, linear or bound torque, and on
 boundary arcs the feedback that holds the constraint active -- is re-simulated with IDAS
-(rtol 1e-10) from the initial state, and the result reports ``x_error``, ``v_error`` and
-the largest path violation on a grid of 8 sub-steps per interval.
+(rtol = atol = 1e-13, relaxed step by step to 1e-10 only if IDAS fails) from the initial
+state, restarted at every torque step.  The result reports ``x_error``, ``v_error`` and the
+largest path violation on a grid of 8 sub-steps per interval.  The hoist is open-loop
+unstable (the gravity torque falls as rope is wound: errors grow like exp(sqrt(g rho /
+(m + Mb/2)) t) in case 1), so long fixed T (case 1 effort at T = 15: x 1e4 amplification)
+limit what any re-simulation can confirm; the default T per case keep it well below.
 
 Infeasible requests raise :class:`~winchocp.errors.InfeasibleError` with the reason: a
 torque bound at or below the holding torque, a ``T`` shorter than the minimum time, a
@@ -52,7 +58,7 @@ from typing import Any, Callable, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from .collocation import Arc, ArcSolution, Solution, dae_functions, lagrange_matrix, radau, transcription
+from .collocation import Arc, ArcSolution, Solution, dae_functions, lagrange_matrix, transcription
 from .errors import InfeasibleError, ParameterError
 from .models import get_model
 
@@ -399,9 +405,10 @@ def _structure(pr: Problem, sol: Solution, d: int) -> list[tuple[int, str, float
                 short = k1 - k0 <= 2
                 left = runs[i - 1][0] if i > 0 else None
                 right = runs[i + 1][0] if i + 1 < len(runs) else None
-                # a short interior run next to constrained arcs holds the switch
-                absorb = short and lab == "free" and (left not in (None, "free") or right not in (None, "free")) \
-                    and (left != "free" and right != "free")
+                # a short interior run between constrained arcs (or at an end of the arc,
+                # next to one) is the interval holding the switch
+                absorb = (short and lab == "free" and (left, right) != (None, None)
+                          and "free" not in (left, right))
                 # an isolated touch of a constraint inside an interior arc
                 touch = k1 - k0 == 1 and lab != "free" and left == "free" and right == "free"
                 if touch:
@@ -461,6 +468,26 @@ def _simplify(struct):
         else:
             merged.append(a)
     return [tuple(a) for a in merged]
+
+
+def _bang_bang_junctions(struct) -> bool:
+    return any(a[0] == b[0] and {a[1], b[1]} == {"upper", "lower"} for a, b in zip(struct, struct[1:]))
+
+
+def _with_taut_junctions(struct):
+    """The structure with a short boundary arc of the taut-rope constraint inserted at every
+    direct switch between the two torque bounds (a tenth of the shorter neighbour)."""
+    out = []
+    for i, a in enumerate(struct):
+        a = list(a)
+        if out and out[-1][0] == a[0] and {out[-1][1], a[1]} == {"upper", "lower"}:
+            prev = out[-1]
+            dt = 0.1 * min(prev[3] - prev[2], a[3] - a[2])
+            out.append([a[0], "taut", prev[3] - dt / 2, prev[3] + dt / 2, 1])
+            prev[3] -= dt / 2
+            a[2] += dt / 2
+        out.append(a)
+    return [tuple(a) for a in out]
 
 
 def _arcs_from_structure(struct, control: str, free_min: int = ARC_INTERVALS) -> list[Arc]:
@@ -764,7 +791,8 @@ def _check_final_time(pr: Problem, intervals: int, degree: int) -> None:
     infeasible NLP costs IPOPT its whole iteration budget)."""
     if pr.target == pr.values["x0"] and pr.values["v0"] == 0.0:
         return
-    T_est = _min_time(pr, intervals, degree, refine=False)
+    # a coarse uniform mesh overestimates the minimum time: T above it is feasible
+    T_est = _min_time(pr, min(intervals, 30), degree, refine=False)
     if T_est is not None and pr.T >= T_est:
         return
     T_min = _min_time(pr, intervals, degree, refine=True)
@@ -789,11 +817,20 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     ``taut_margin`` (0 N/kg), ``v_max``, ``dM_max`` (unbounded); the latter may also be
     given in ``bounds``.  ``intervals``, ``degree``: the first, uniform Radau IIA mesh.
 
+    ``control``: the torque on interior arcs, ``constant`` (piecewise constant per
+    interval, the default) or ``linear`` (continuous piecewise linear); bang arcs carry the
+    bound, boundary arcs the torque that holds the constraint active.
+
     ``refine`` (default): detect the arc structure, re-solve with the switching times as
-    unknowns and double the arc meshes until the objective is converged to ``tol``
-    (relative, estimated) and the IDAS re-simulation meets ``state_tol`` (m, m/s) and
-    ``path_tol``, at most ``max_refinements`` times.  With ``dM_max`` the torque stays
-    piecewise constant everywhere and only the mesh is refined.
+    unknowns and double the arc meshes (interior arcs equidistributed for the torque's
+    variation) until the objective has converged to ``tol`` -- relative error estimated
+    from two meshes and the expected order; default :data:`TOL` = 1e-7, or
+    :data:`TOL_CONSTANT` = 1e-5 while an interior arc is piecewise constant (its objective
+    converges at O(h^2)) -- and the IDAS re-simulation meets ``state_tol`` (m and m/s,
+    1e-7) and ``path_tol`` (1e-7), within ``max_refinements`` doublings and
+    ``max_intervals`` intervals.  With ``dM_max`` no structure is detected (the arcs stay
+    free) and only the mesh is refined.  ``verify_result=False`` skips the re-simulation.
+    A fixed ``T`` is first checked against the minimum time.
     """
     from .results.optimal import OptimalResult
 
@@ -842,11 +879,27 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
                                 objective=sol2.objective, status=sol2.status,
                                 iterations=sol2.iterations,
                                 arcs=[(a.kind, a.mode) for a in arcs2]))
+            if not sol2.success and _bang_bang_junctions(struct):
+                # a bang-bang switch may hide a short S = 0 arc (braking harder than the
+                # hanging rope can follow): try the structure with it
+                struct3 = _with_taut_junctions(struct)
+                arcs3 = _arcs_from_structure(struct3, control)
+                fracs3 = _uniform(arcs3)
+                tr3, sol3 = _solve(pr, arcs3, fracs3, g2, [t1 - t0 for _m, _k, t0, t1, _n in struct3],
+                                   degree, warm=sol)
+                iterations += sol3.iterations
+                solve_s += sol3.solve_s
+                history.append(dict(stage="structured", intervals=sum(a.intervals for a in arcs3),
+                                    objective=sol3.objective, status=sol3.status,
+                                    iterations=sol3.iterations,
+                                    arcs=[(a.kind, a.mode) for a in arcs3]))
+                if sol3.success:
+                    arcs2, tr2, sol2, fracs2 = arcs3, tr3, sol3, fracs3
             if sol2.success:
                 best = (tr2, sol2, fracs2)
             else:
                 message = (f"the structured re-solve ({'-'.join(a.kind for a in arcs2)}) failed "
-                           f"({sol2.status}); the piecewise-constant mesh was refined instead. ")
+                           f"({sol2.status}); the first mesh was refined instead. ")
         tr_c, sol_c, fr_c = best
         prev = None
         for level in range(max_refinements + 1):
@@ -913,7 +966,7 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     if ver is None:
         ver = dict(x_error=math.nan, v_error=math.nan, max_path_violation=math.nan)
     wall = time.perf_counter() - t_start
-    return _result(OptimalResult, pr, tr_f, sol_f, degree, refinements, iterations, wall, ver,
+    return _result(OptimalResult, pr, tr_f, sol_f, degree, refinements, iterations, wall, solve_s, ver,
                    converged, dict(tol=_objective_tol(tol, sol_f), state_tol=state_tol,
                                    path_tol=path_tol), history,
                    message.strip())
@@ -947,11 +1000,10 @@ def _explain_failure(pr: Problem, sol: Solution, intervals: int, degree: int) ->
 # ---------------------------------------------------------------------------------------
 # the result
 # ---------------------------------------------------------------------------------------
-def _result(cls, pr, tr, sol, degree, refinements, iterations, wall, ver, converged, tols,
-            history, message):
+def _result(cls, pr, tr, sol, degree, refinements, iterations, wall, ipopt_s, ver, converged,
+            tols, history, message):
     from .results.optimal import MeshInfo, Verification
 
-    F = pr.F
     tau = tr.tau
     d = degree
     ts, xs, vs, Ss, Ms, modes = [], [], [], [], [], []
@@ -966,7 +1018,8 @@ def _result(cls, pr, tr, sol, degree, refinements, iterations, wall, ver, conver
     x, v, S, M = (np.concatenate(z) for z in (xs, vs, Ss, Ms))
     mode = np.concatenate(modes)
     outs = _outputs_at(pr, t, x, v, S, M, mode)
-    switching = tuple(float(arcs[i][3]) for i in range(len(arcs) - 1) if arcs[i][0] != arcs[i + 1][0])
+    switching = [float(arcs[i][3]) for i in range(len(arcs) - 1) if arcs[i][0] != arcs[i + 1][0]]
+    switching = tuple(sorted(switching + _bound_exits(pr, sol, degree)))
     mode_sw = tuple(float(arcs[i][3]) for i in range(len(arcs) - 1) if arcs[i][1] != arcs[i + 1][1])
     status = "optimal" if sol.status == "Solve_Succeeded" else sol.status
     mesh = MeshInfo(intervals=int(sum(a.arc.intervals for a in sol.arcs)), degree=int(degree),
@@ -985,11 +1038,37 @@ def _result(cls, pr, tr, sol, degree, refinements, iterations, wall, ver, conver
     sampler = _Sampler(pr, sol, tau, Mb)
     return cls(case=pr.case, objective=pr.objective, status=status, T=float(sol.T),
                objective_value=float(sol.objective), iterations=int(iterations),
-               solve_s=float(wall), switching_times=switching, mesh=mesh,
+               solve_s=float(wall), ipopt_s=float(ipopt_s), switching_times=switching, mesh=mesh,
                verification=verification, params=params, options=dict(pr.options),
                t=t, x=x, v=v, S=S, M=M, omega=outs["omega"], r=outs["r"], taut=outs["taut"],
                mode=mode, arcs=tuple(arcs), mode_switch_times=mode_sw, converged=bool(converged),
                tolerances=tols, history=tuple(history), message=message, _sampler=sampler)
+
+
+def _bound_exits(pr: Problem, sol: Solution, degree: int) -> list[float]:
+    """Where the torque of an interior arc leaves (or reaches) its bound: the line through
+    the next three interior interval values, at their midpoints, meets the bound."""
+    Mb = _bound_torque(pr, sol)
+    out = []
+    for a in sol.arcs:
+        if a.arc.kind not in INTERIOR_KINDS or a.n < 4:
+            continue
+        labels = _labels(pr, a, Mb, degree)
+        b = a.breaks
+        mid = 0.5 * (b[:-1] + b[1:])
+        for k in range(a.n - 1):
+            pair = (labels[k], labels[k + 1])
+            if "free" not in pair or pair[0] == pair[1] or not set(pair) <= {"free", "upper", "lower"}:
+                continue
+            bound = Mb if "upper" in pair else -Mb
+            idx = list(range(k + 1, min(k + 4, a.n))) if pair[0] != "free" else list(range(max(k - 2, 0), k + 1))
+            if len(idx) < 2:
+                continue
+            slope, icpt = np.polyfit(mid[idx], a.M[idx, 0], 1)
+            if slope == 0:
+                continue
+            out.append(float(np.clip((bound - icpt) / slope, b[max(k - 1, 0)], b[min(k + 2, a.n)])))
+    return out
 
 
 def _outputs_at(pr: Problem, t, x, v, S, M, mode) -> dict:

@@ -29,11 +29,21 @@ def plot_optimal(result, path, samples: int = 600) -> Path:
     plt = _pyplot()
     T = result.T
     tf = np.linspace(0.0, T, samples)
-    # sample each arc separately so that torque steps at junctions stay sharp
     x, v, S, taut = (result.sample(n, tf) for n in ("x", "v", "S", "taut"))
     fig, axes = plt.subplots(4, 1, figsize=(8.5, 9.0), sharex=True)
     axM, axx, axv, axS = axes
-    axM.step(result.t, result.M, where="post", lw=1.3, color="k")
+    # the torque arc by arc: steps where it is piecewise constant, the curve elsewhere
+    d1 = result.mesh.degree + 1
+    start = 0
+    for kind, _mode, t0, t1, n in result.arcs:
+        sl = slice(start, start + n * d1)
+        start += n * d1
+        if kind in ("free", "upper", "lower"):
+            axM.step(result.t[sl][::d1].tolist() + [t1], result.M[sl][::d1].tolist()
+                     + [result.M[sl][-1]], where="post", lw=1.3, color="k")
+        else:
+            ta = np.linspace(t0, t1, max(20, samples // 4))
+            axM.plot(ta, result.sample("M", ta), lw=1.3, color="k")
     Mmax = result.params.get("Mmax")
     if Mmax is not None:
         for sgn in (1, -1):

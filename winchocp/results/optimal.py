@@ -54,6 +54,9 @@ class OptimalResult:
     N^2 m^2 s for ``effort``, N m for ``peak``).  ``status`` is ``optimal`` when IPOPT
     converged on the final mesh, else IPOPT's return status; ``converged`` tells whether the
     mesh refinement also met its tolerances (``tolerances``), ``message`` says why not.
+    ``iterations`` counts the IPOPT iterations of all solves, ``solve_s`` is the wall time of
+    the whole call (guess simulation, NLP builds, solves, refinement, verification) and
+    ``ipopt_s`` the part spent in IPOPT; ``history`` lists every solve.
 
     Arrays are on the collocation grid: every interval contributes its start (right limit
     of the torque) and its Radau points, so a torque step appears as two entries at the
@@ -94,6 +97,7 @@ class OptimalResult:
     mode: np.ndarray
     arcs: tuple
     mode_switch_times: tuple = ()
+    ipopt_s: float = 0.0
     converged: bool = True
     tolerances: dict = field(default_factory=dict)
     history: tuple = ()
