@@ -138,17 +138,17 @@ def _call(f: ca.Function, batch: int, x0, z0, p, method: str) -> dict:
     if method == "idas":
         args["z0"] = z0
     try:
-        with _captured_stderr():
+        with captured_stderr():
             return mapped(f, batch)(**args)
     except RuntimeError as err:
         if method != "idas" or "IDACalcIC" not in str(err):
             raise
-        with _captured_stderr():
+        with captured_stderr():
             return mapped(f, batch)(**{**args, "z0": z0 + 1.0 + np.abs(z0)})
 
 
 @contextlib.contextmanager
-def _captured_stderr():
+def captured_stderr():
     """Keep SUNDIALS' C-level messages off the terminal; on failure, add them to the error."""
     global _STDERR_SINK
     if _STDERR_SINK is None:

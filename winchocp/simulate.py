@@ -17,7 +17,7 @@ import numpy as np
 
 from .errors import IntegrationError, ParameterError
 from .events import crossings, locate
-from .integrators import METHODS, consistent_tension, integrator, pointwise, run_batch
+from .integrators import METHODS, integrator, pointwise, run_batch
 from .models import DAE, get_model
 from .results.trajectory import EventRecord, SolverStats, Trajectory
 

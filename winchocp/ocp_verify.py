@@ -1,0 +1,198 @@
+"""Verification of an optimal hoist: re-simulation of the optimal control with IDAS.
+
+The control is replayed as it is: a piecewise-constant or linear torque on interior arcs,
+the bound torque on bang arcs, and on boundary arcs the torque that holds the constraint
+active (S/ms = taut_margin, or a = 0 on a speed bound), an algebraic unknown of the DAE.
+A piecewise-constant replay of a boundary arc would let the rope go slack, which is why this
+does not go through :func:`winchocp.simulate` (whose torque is piecewise constant).
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from .collocation import Solution, dae_functions
+from .integrators import captured_stderr
+
+VERIFY_SUBSTEPS = 8
+
+
+def bound_torque(pr, sol: Solution) -> float:
+    """The torque bound of the problem: Mmax, or the peak itself for the ``peak`` objective."""
+    return sol.peak if pr.objective == "peak" else pr.Mmax
+
+
+# ---------------------------------------------------------------------------------------
+# verification by re-simulation with IDAS
+# ---------------------------------------------------------------------------------------
+#: IDAS tolerances of the verification (tighter than a simulation's default: the hoist is
+#: open-loop unstable -- the gravity torque falls as rope is wound -- and integration errors
+#: are amplified by up to exp(sqrt(g rho / (m + Mb/2)) T) in case 1).
+VERIFY_RTOL = 1e-13
+#: looser tolerances tried in turn if IDAS fails at the tight one (e.g. its consistent-
+#: initialisation line search cannot reduce a residual already at round-off)
+VERIFY_FALLBACK = (1e-12, 1e-11, 1e-10)
+
+
+@lru_cache(maxsize=None)
+def _integrator(case: str, option_key: tuple, kind: str, points: int, tol: float = VERIFY_RTOL):
+    """IDAS over one span in normalised time, t = tk + hk tau, tau in [0, 1], with
+    ``points`` + 1 equidistant outputs.
+
+    kind ``fixed``: torque given (in p); ``taut``/``speed``: the torque is an algebraic
+    unknown fixed by S/ms = margin, resp. a = 0.
+    """
+    F = dae_functions(case, option_key)
+    dae = F.dae
+    tau, tk, hk = ca.SX.sym("tau"), ca.SX.sym("tk"), ca.SX.sym("hk")
+
+    def sub(e):
+        return ca.substitute(e, dae.t, tk + hk * tau)
+
+    ode, alg = hk * sub(dae.ode), sub(dae.alg)
+    if kind == "linear":
+        M = dae.p[F.i_M]
+        rest = [dae.p[i] for i in range(dae.p.numel()) if i != F.i_M]
+        M0, M1 = ca.SX.sym("M0"), ca.SX.sym("M1")
+        ramp = M0 + (M1 - M0) * tau
+        spec = {"t": tau, "x": dae.x, "z": dae.z, "p": ca.vertcat(*rest, M0, M1, tk, hk),
+                "ode": ca.substitute(ode, M, ramp), "alg": ca.substitute(alg, M, ramp)}
+    elif kind in ("taut", "speed"):
+        M = dae.p[F.i_M]
+        rest = [dae.p[i] for i in range(dae.p.numel()) if i != F.i_M]
+        margin = ca.SX.sym("margin")
+        extra = sub(dae.outputs["taut"]) - margin if kind == "taut" else sub(dae.outputs["a"])
+        spec = {"t": tau, "x": dae.x, "z": ca.vertcat(dae.z, M),
+                "p": ca.vertcat(*rest, tk, hk, margin), "ode": ode, "alg": ca.vertcat(alg, extra)}
+    else:
+        spec = {"t": tau, "x": dae.x, "z": dae.z, "p": ca.vertcat(dae.p, tk, hk), "ode": ode, "alg": alg}
+    grid = [float(s) for s in np.linspace(0.0, 1.0, points + 1)]
+    opts = {"abstol": tol, "reltol": tol, "max_num_steps": 500000, "disable_internal_warnings": True}
+    return ca.integrator(f"verify_{case}_{kind}_{points}", "idas", spec, 0.0, grid, opts)
+
+
+@lru_cache(maxsize=None)
+def _explicit(case: str, option_key: tuple):
+    """(t, x, p) -> [taut; S; guard; d guard/dx (2); a] with S eliminated."""
+    F = dae_functions(case, option_key)
+    dae = F.dae
+    sub = lambda e: ca.substitute(e, dae.S, dae.S_explicit)  # noqa: E731
+    guard = dae.mode_guard if dae.mode_guard is not None else ca.SX(0)
+    guard = sub(guard)
+    out = ca.vertcat(sub(dae.outputs["taut"]), dae.S_explicit, guard, ca.jacobian(guard, dae.x).T,
+                     sub(dae.ode[1]))
+    return ca.Function("explicit", [dae.t, dae.x, dae.p], [out])
+
+
+def p_full(pr, M, mode: int) -> np.ndarray:
+    p = np.asarray(pr.model.p_vector(pr.values, mode), float)
+    p = np.tile(p[:, None], (1, np.size(M)))
+    p[pr.F.i_M, :] = M
+    return p
+
+
+def verify(pr, sol: Solution, degree: int, substeps: int = VERIFY_SUBSTEPS) -> dict:
+    """Re-simulate the optimal control with IDAS from the initial state (see module doc).
+
+    Piecewise-constant arcs are integrated interval by interval (a restart at every torque
+    step), bang and boundary arcs in one run each.  Where the model changes mode (case 2)
+    the end of the arc is moved to where the re-simulated state crosses the mode guard.
+    """
+    ex = _explicit(pr.case, pr.option_key)
+    Mb = bound_torque(pr, sol)
+    xk = np.array([pr.values["x0"], pr.values["v0"]], float)
+    t_now = 0.0
+    viol = 0.0
+    calls = 0
+    used_tol = [VERIFY_RTOL]
+    i_M = pr.F.i_M
+
+    def check(tg, X, M, mode):
+        nonlocal viol
+        E = np.asarray(ex.map(tg.size)(tg[None, :], X, p_full(pr, M, mode)))
+        v = [pr.margin - E[0].min(), np.max(np.abs(M)) - pr.Mmax]
+        if pr.v_max is not None:
+            v.append(np.max(np.abs(X[1])) - pr.v_max)
+        viol = max(viol, *v)
+
+    def span(arc, t0, dur, x_start, M_val, pts):
+        """Integrate ``dur`` from ``x_start``; torque M_val (fixed kinds) or algebraic."""
+        nonlocal calls
+        calls += 1
+        kind = arc.kind if arc.kind in ("taut", "speed", "linear") else "fixed"
+        for tol in (VERIFY_RTOL,) + VERIFY_FALLBACK:
+            last = tol == VERIFY_FALLBACK[-1]
+            try:
+                with captured_stderr():
+                    out = _span(arc, t0, dur, x_start, M_val, pts, kind, tol)
+            except RuntimeError:
+                if last:
+                    raise
+                continue
+            used_tol[0] = max(used_tol[0], tol)
+            return out
+
+    def _span(arc, t0, dur, x_start, M_val, pts, kind, tol):
+        I = _integrator(pr.case, pr.option_key, kind, pts, tol)
+        M_start = M_val[0] if kind == "linear" else M_val
+        p = np.asarray(pr.model.p_vector(dict(pr.values, M=float(M_start)), arc.mode), float)
+        S0 = float(np.asarray(ex(t0, x_start, p)).ravel()[1])
+        if kind == "linear":
+            res = I(x0=x_start, z0=S0,
+                    p=np.concatenate([np.delete(p, i_M), [M_val[0], M_val[1], t0, dur]]))
+            M = M_val[0] + (M_val[1] - M_val[0]) * np.linspace(0.0, 1.0, pts + 1)
+        elif arc.algebraic_control:
+            # consistent torque: S/ms (taut) or a (speed) is affine in M
+            row = 0 if kind == "taut" else 5
+            goal = pr.margin if kind == "taut" else 0.0
+            e0 = np.asarray(ex(t0, x_start, p_full(pr, 0.0, arc.mode)[:, 0])).ravel()
+            e1 = np.asarray(ex(t0, x_start, p_full(pr, 1.0, arc.mode)[:, 0])).ravel()
+            M_c = (goal - e0[row]) / (e1[row] - e0[row])
+            S_c = e0[1] + M_c * (e1[1] - e0[1])
+            res = I(x0=x_start, z0=[S_c, M_c],
+                    p=np.concatenate([np.delete(p, i_M), [t0, dur, pr.margin]]))
+            Z = np.asarray(res["zf"])
+            M = Z[1]
+        else:
+            res = I(x0=x_start, z0=S0, p=np.concatenate([p, [t0, dur]]))
+            M = np.full(pts + 1, float(M_val))
+        X = np.asarray(res["xf"])
+        return t0 + dur * np.linspace(0.0, 1.0, pts + 1), X, M
+
+    for ia, a in enumerate(sol.arcs):
+        arc = a.arc
+        nxt = sol.arcs[ia + 1].arc if ia + 1 < len(sol.arcs) else None
+        mode_change = nxt is not None and nxt.mode != arc.mode
+        h = a.duration * a.frac
+        if arc.kind == "free":
+            pieces = [(h[k], a.M[k, 0], substeps) for k in range(a.n)]
+        elif arc.kind == "linear":
+            pieces = [(h[k], (a.M[k, 0], a.M[k, -1]), substeps) for k in range(a.n)]
+        else:
+            M_val = {"upper": Mb, "lower": -Mb}.get(arc.kind, a.M[0, 0])
+            pieces = [(a.duration, M_val, a.n * substeps)]
+        for j, (dur, M_val, pts) in enumerate(pieces):
+            x_start = xk.copy()
+            tg, X, M = span(arc, t_now, dur, x_start, M_val, pts)
+            if j == len(pieces) - 1 and mode_change:
+                # the model switches mode where the guard vanishes: move the arc end there
+                for _ in range(8):
+                    E = np.asarray(ex(tg[-1], X[:, -1], p_full(pr, M[-1], arc.mode)[:, 0])).ravel()
+                    gval, gdot = E[2], E[3] * X[1, -1] + E[4] * E[5]
+                    if abs(gval) < 1e-13 * max(1.0, pr.values["l"]) or gdot == 0.0:
+                        break
+                    dur = dur - gval / gdot
+                    tg, X, M = span(arc, t_now, dur, x_start, M_val, pts)
+            check(tg, X, M, arc.mode)
+            xk = X[:, -1]
+            t_now = float(tg[-1])
+    return dict(x_error=float(abs(xk[0] - pr.target)), v_error=float(abs(xk[1])),
+                max_path_violation=float(max(viol, 0.0)), T=float(t_now), integrator_calls=calls,
+                rtol=used_tol[0])
+
+
+# ---------------------------------------------------------------------------------------
+# the driver
+# ---------------------------------------------------------------------------------------
