@@ -1,0 +1,208 @@
+"""The optimal-control problem as the user states it: parameters, defaults and checks.
+
+:func:`_setup` turns ``optimize``'s arguments into a checked :class:`Problem` (the model,
+its DAE functions, the parameter values, bounds and targets) and explains infeasible
+requests before any NLP is built: a torque bound at or below the holding torque, a target
+outside [0, l], an initial speed above ``v_max``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from .collocation import dae_functions
+from .errors import InfeasibleError, ParameterError
+from .models import get_model
+
+#: Torque bound used when ``Mmax`` is not given (N m), for every case.
+DEFAULT_MMAX = 80.0
+#: Final time of ``effort`` and ``peak`` when ``T`` is not given (s); feasible at the paper's
+#: data and ``Mmax`` = 80 (the minimum times are about 3.33, 7.70, 3.64 and 2.20 s).
+DEFAULT_T = {"ex1": 8.0, "ex2": 15.0, "ex3": 6.0, "ex4": 5.0}
+OBJECTIVES = ("time", "effort", "peak")
+
+
+# ---------------------------------------------------------------------------------------
+# parameters of the optimal-control problem
+# ---------------------------------------------------------------------------------------
+def _number(name: str, low: float = -math.inf, low_open: bool = True, allowed: str = ""):
+    def check(value: Any) -> float:
+        try:
+            if isinstance(value, bool):
+                raise TypeError
+            out = float(value)
+        except (TypeError, ValueError):
+            raise ParameterError(name, f"{value!r} is not a number", allowed) from None
+        if not math.isfinite(out) or out < low or (low_open and out == low):
+            raise ParameterError(name, f"{value!r} is out of range", allowed)
+        return out
+    return check
+
+
+#: name -> (unit, default, description, checker)
+OCP_PARAMETERS = {
+    "Mmax": ("N m", DEFAULT_MMAX, "torque bound, |M| <= Mmax",
+             _number("Mmax", 0.0, True, "a finite number > 0 N m")),
+    "T": ("s", None, "final time of objectives effort and peak (default per case)",
+          _number("T", 0.0, True, "a finite number > 0 s")),
+    "target": ("m", None, "final wound length x(T) (default l, the whole rope)",
+               _number("target", allowed="a finite number in [0, l] m")),
+    "taut_margin": ("N/kg", 0.0, "path constraint S/ms >= taut_margin (tension per hanging mass)",
+                    _number("taut_margin", 0.0, False, "a finite number >= 0 N/kg")),
+    "v_max": ("m/s", None, "optional speed bound |v| <= v_max",
+              _number("v_max", 0.0, True, "a finite number > 0 m/s")),
+    "dM_max": ("N m/s", None, "optional torque-rate bound (piecewise-constant steps over the "
+               "distance of interval midpoints)",
+               _number("dM_max", 0.0, True, "a finite number > 0 N m/s")),
+}
+
+
+def ocp_parameters(case: str | None = None) -> list[dict]:
+    """The optimal-control parameters with unit, default and description (``winchocp cases``)."""
+    out = []
+    for name, (unit, default, text, _) in OCP_PARAMETERS.items():
+        if name == "T" and case is not None:
+            default = DEFAULT_T[get_model(case).name]
+        if name == "target" and case is not None:
+            default = get_model(case).defaults()["l"]
+        out.append(dict(name=name, unit=unit, default=default, description=text))
+    return out
+
+
+def default_T(case: str) -> float:
+    """The default final time of ``effort`` and ``peak`` for a case (s)."""
+    return DEFAULT_T[get_model(case).name]
+
+
+@dataclass
+class Problem:
+    """A checked optimal-control request (internal)."""
+
+    case: str
+    model: Any
+    objective: str
+    values: dict
+    options: dict
+    option_key: tuple
+    Mmax: float
+    T: float | None
+    target: float
+    margin: float
+    v_max: float | None
+    dM_max: float | None
+    modes: tuple
+    M_hold: float
+
+    @property
+    def F(self):
+        return dae_functions(self.case, self.option_key)
+
+    @property
+    def phys(self) -> list[float]:
+        return self.model.p_vector(self.values, 0)[:-1]
+
+    def prob(self, **over) -> dict:
+        v = self.values
+        out = dict(Mmax=self.Mmax, x0=v["x0"], v0=v["v0"], taut_margin=self.margin,
+                   x_lo=0.0, x_hi=v["l"], d_min=1e-9, d_max=1e4, target=self.target,
+                   phys=self.phys, v_max=self.v_max, dM_max=self.dM_max, T=self.T,
+                   obj_scale={"time": 1.0, "effort": self.Mmax**2 * (self.T or 1.0),
+                              "peak": self.Mmax}[self.objective])
+        out.update(over)
+        return out
+
+    def model_params(self, **over) -> dict:
+        """Model parameters and options (the torque ``M`` only if given in ``over``)."""
+        out = {k: v for k, v in self.values.items() if k != "M"}
+        out.update(self.options)
+        out.update(over)
+        return out
+
+
+def _torque_response(model, dae, values, mode: int, t: float, x: float, v: float):
+    """(a at M = 0, da/dM): the acceleration is affine in the torque for every case."""
+    f = dae.acceleration_function
+    a0 = float(f(t, [x, v], 0.0, model.p_vector(dict(values, M=0.0), mode)))
+    a1 = float(f(t, [x, v], 0.0, model.p_vector(dict(values, M=1.0), mode)))
+    return a0, a1 - a0
+
+
+def _initial_mode(model, dae, values, x0: float, v0: float, target: float) -> int:
+    if dae.guard_function is None:
+        return 0
+    g = float(dae.guard_function(0.0, [x0, v0], 0.0, model.p_vector(values, 0)))
+    if g != 0.0:
+        return int(g > 0)
+    if v0 != 0.0:
+        return int(v0 > 0)
+    return int(target > x0)
+
+
+def _setup(case, objective, params, bounds) -> Problem:
+    if objective not in OBJECTIVES:
+        raise ParameterError("objective", f"{objective!r} is not an objective", " or ".join(OBJECTIVES))
+    model = get_model(case)
+    merged = dict(params or {})
+    for key, value in (bounds or {}).items():
+        if key not in OCP_PARAMETERS:
+            raise ParameterError(key, "not a bound of the optimal-control problem",
+                                 ", ".join(OCP_PARAMETERS))
+        if key in merged:
+            raise ParameterError(key, "given both in params and in bounds")
+        merged[key] = value
+    if "M" in merged:
+        raise ParameterError("M", "the torque is the control of the optimal-control problem; "
+                             "bound it with Mmax", "Mmax, T, target, taut_margin, v_max, dM_max")
+    extra = {name: spec[3] for name, spec in OCP_PARAMETERS.items()}
+    values, options = model.resolve(merged, extra=extra)
+    ocp = {name: values.pop(name) for name in list(values) if name in OCP_PARAMETERS}
+    l = values["l"]
+    target = ocp.get("target", l)
+    if not 0.0 <= target <= l:
+        raise ParameterError("target", f"{target!r} is outside the rope", f"0 <= target <= l = {l:g} m")
+    Mmax = ocp.get("Mmax", DEFAULT_MMAX)
+    margin = ocp.get("taut_margin", 0.0)
+    v_max, dM_max = ocp.get("v_max"), ocp.get("dM_max")
+    x0, v0 = values["x0"], values["v0"]
+    if objective == "time":
+        if "T" in ocp:
+            raise ParameterError("T", "the final time is the objective of 'time'; T applies to "
+                                 "effort and peak")
+        if target == x0 and v0 == 0.0:
+            raise ParameterError("target", f"equals x0 = {x0:g} m with v0 = 0: nothing to hoist",
+                                 f"a target other than x0, in [0, {l:g}] m")
+        T = None
+    else:
+        T = ocp.get("T", DEFAULT_T[model.name])
+    dae = model.dae(options)
+    g = values["g"]
+    if margin >= g:
+        raise InfeasibleError("taut_margin", f"S/ms >= {margin:g} N/kg >= g = {g:g} m/s^2 forbids "
+                              "any deceleration of the hanging rope (a = S/ms - g >= 0): it "
+                              "cannot be brought to rest")
+    if v_max is not None and abs(v0) > v_max:
+        raise InfeasibleError("v_max", f"the initial speed |v0| = {abs(v0):g} m/s exceeds "
+                              f"v_max = {v_max:g} m/s")
+    mode0 = _initial_mode(model, dae, values, x0, v0, target)
+    a0, dadM = _torque_response(model, dae, values, mode0, 0.0, x0, 0.0)
+    M_hold = -a0 / dadM
+    if target > x0 and v0 <= 0.0 and Mmax <= M_hold * (1 + 1e-12):   # round-off of m g r
+        extra_txt = {"ex1": " (m g r for case 1)", "ex2": " (m h g r / l for case 2)",
+                     "ex3": " (ms g r(x0) for case 3)", "ex4": " (ms g r0 for case 4)"}
+        raise InfeasibleError("Mmax", f"Mmax = {Mmax:g} N m does not exceed the torque needed to "
+                              f"hold the rope at x0 = {x0:g} m, {M_hold:.6g} N m"
+                              f"{extra_txt.get(model.name, '')}: the rope cannot be lifted")
+    modes = [mode0]
+    if dae.guard_function is not None:
+        xs = values["l"] - values["h"]     # case 2: the rope end leaves the ground at l - h
+        if mode0 == 0 and target > xs:
+            modes.append(1)
+        elif mode0 == 1 and target < xs:
+            modes.append(0)
+    return Problem(case=model.name, model=model, objective=objective, values=values,
+                   options=options, option_key=model.option_key(options), Mmax=Mmax, T=T,
+                   target=target, margin=margin, v_max=v_max, dM_max=dM_max, modes=tuple(modes),
+                   M_hold=M_hold)
+
+
