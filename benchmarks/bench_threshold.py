@@ -19,7 +19,6 @@ the sensitivities for all parameters costing no more than two extra solves.
 from __future__ import annotations
 
 import argparse
-import math
 import time
 
 import importlib
