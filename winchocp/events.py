@@ -44,7 +44,10 @@ def crossings(guards: np.ndarray, rates: np.ndarray, dt: np.ndarray, directions:
     before[..., 0] &= ~sup
     hit = before & (h[..., 1:] >= 0)
     hit[..., 0] |= inc & (h[..., 0] > 0)  # already past at the start: happens at once
-    candidates = before & (h[..., 1:] < 0) & (np.maximum(b0, -b1) > 0)
+    # the cubic Hermite interpolant cannot exceed max(h0, h1) + 4/27 (|b0| + |b1|): a cheap
+    # filter before the exact peak is computed
+    candidates = before & (h[..., 1:] < 0) & (np.maximum(h[..., :-1], h[..., 1:])
+                                               + (4.0 / 27.0) * (np.abs(b0) + np.abs(b1)) >= 0)
     hidden_s = np.full(h[..., 1:].shape, np.nan)
     if candidates.any():  # only where the guard heads towards zero at an end
         hidden_s[candidates] = _hermite_peak(h[..., :-1][candidates], h[..., 1:][candidates],

@@ -221,16 +221,18 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
             j_stop = min((j for j, e, _ in run_hits if dae.events[e].action != "continue"), default=n)
             requests += [(i, e, j, s) for j, e, s in run_hits if j <= j_stop]
         located = _locate(dae, method, f_step, act, requests, T, XX, QQ, P, G, D, directions)
-        for (i, _, _, _), loc in zip(requests, located):
+        by_run: dict[int, list] = {}
+        for (i, e, j, _), loc in zip(requests, located):
             if loc is None and errors[i] is None:
                 errors[i] = "integrator failure while locating an event"
+            elif loc:
+                by_run.setdefault(i, []).append((loc[0], j, e, loc))
         for i, r in enumerate(act):
             if errors[i] is not None:
                 _failed_stretch(r, spans[i], method, errors[i])
                 continue
             r.started, r.max_span, r.just_fired = True, math.inf, set()
-            mine = sorted(((loc[0], j, e, loc) for (k, e, j, _), loc in zip(requests, located)
-                           if k == i and loc is not False), key=lambda item: item[0])
+            mine = sorted(by_run.get(i, ()), key=lambda item: item[0])
             stop = next(((j, e, loc) for _, j, e, loc in mine if dae.events[e].action != "continue"), None)
             for te, j, e, loc in mine:
                 if stop is not None and te > stop[2][0]:
