@@ -128,17 +128,6 @@ def _torque_response(model, dae, values, mode: int, t: float, x: float, v: float
     return a0, a1 - a0
 
 
-def _initial_mode(model, dae, values, x0: float, v0: float, target: float) -> int:
-    if dae.guard_function is None:
-        return 0
-    g = float(dae.guard_function(0.0, [x0, v0], 0.0, model.p_vector(values, 0)))
-    if g != 0.0:
-        return int(g > 0)
-    if v0 != 0.0:
-        return int(v0 > 0)
-    return int(target > x0)
-
-
 def _setup(case, objective, params, bounds) -> Problem:
     if objective not in OBJECTIVES:
         raise ParameterError("objective", f"{objective!r} is not an objective", " or ".join(OBJECTIVES))
@@ -184,7 +173,7 @@ def _setup(case, objective, params, bounds) -> Problem:
     if v_max is not None and abs(v0) > v_max:
         raise InfeasibleError("v_max", f"the initial speed |v0| = {abs(v0):g} m/s exceeds "
                               f"v_max = {v_max:g} m/s")
-    mode0 = _initial_mode(model, dae, values, x0, v0, target)
+    mode0 = dae.initial_mode(values, x0, v0, lambda: target - x0)
     a0, dadM = _torque_response(model, dae, values, mode0, 0.0, x0, 0.0)
     M_hold = -a0 / dadM
     if target > x0 and v0 <= 0.0 and Mmax <= M_hold * (1 + 1e-12):   # round-off of m g r

@@ -83,18 +83,6 @@ def _check_setting(name: str, value: Any, low: float, high: float) -> float:
     return value
 
 
-def _initial_mode(model, dae: DAE, values: dict, x0: np.ndarray) -> int:
-    """Mode from the sign of the mode guard; on the boundary, from the starting motion."""
-    if dae.guard_function is None:
-        return 0
-    guard = float(dae.guard_function(0.0, x0, 0.0, model.p_vector(values, 0)))
-    if guard != 0.0:
-        return int(guard > 0)
-    if x0[1] != 0.0:
-        return int(x0[1] > 0)
-    return int(float(dae.acceleration_function(0.0, x0, 0.0, model.p_vector(values, 1))) > 0)
-
-
 def _torque_schedule(torque) -> tuple[np.ndarray, np.ndarray]:
     try:
         breaks = np.asarray(torque[0], dtype=float)
@@ -163,7 +151,9 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
         dae = model.dae(options)
         x0 = np.array([values["x0"], values["v0"]])
         breaks, torques = schedule or (np.array([0.0, t_end]), np.array([values["M"]]))
-        run = _Run(values, options, breaks, torques, t_end, x0, _initial_mode(model, dae, values, x0))
+        upward = lambda: float(dae.acceleration_function(0.0, x0, 0.0, model.p_vector(values, 1)))  # noqa: E731
+        mode = dae.initial_mode(values, x0[0], x0[1], upward)
+        run = _Run(values, options, breaks, torques, t_end, x0, mode)
         run.keep(0.0, x0, 0.0, run.p(model))
         runs.append(run)
         groups.setdefault(model.option_key(options), []).append(run)

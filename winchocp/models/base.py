@@ -373,6 +373,19 @@ class DAE:
     def guard_function(self) -> ca.Function | None:
         return None if self.mode_guard is None else self._fun("mode_guard", self.mode_guard, True)
 
+    def initial_mode(self, values: Mapping[str, float], x0: float, v0: float, heading) -> int:
+        """The mode to start in: from the sign of the mode guard (> 0: mode 1); on the
+        boundary from the sign of ``v0``, and from rest from ``heading()`` (> 0: the motion
+        starts upwards; a callable, evaluated only when needed)."""
+        if self.guard_function is None:
+            return 0
+        guard = float(self.guard_function(0.0, [x0, v0], 0.0, self.model.p_vector(values, 0)))
+        if guard != 0.0:
+            return int(guard > 0)
+        if v0 != 0.0:
+            return int(v0 > 0)
+        return int(heading() > 0)
+
     def dict(self, explicit: bool = False) -> dict:
         """The CasADi DAE dict; ``explicit`` gives the ODE form with S eliminated."""
         if explicit:
