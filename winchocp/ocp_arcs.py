@@ -1,0 +1,207 @@
+"""Arc structure of an optimal hoist and the meshes of its arcs.
+
+From a first solve on a uniform mesh, every collocation interval is labelled -- torque at
+its upper or lower bound, a boundary arc of the taut-rope constraint (S/ms = taut_margin) or
+of the speed bound, or interior -- and runs of equal labels become arcs whose durations are
+then decision variables.  Interior arcs get meshes equidistributed for the torque's
+variation.
+"""
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Sequence
+
+import numpy as np
+
+from .collocation import Arc, ArcSolution, Solution
+from .ocp_verify import bound_torque as _bound_torque
+
+if TYPE_CHECKING:
+    from .ocp_problem import Problem
+
+#: Collocation intervals of each bang or boundary arc after the structure is detected.
+ARC_INTERVALS = 10
+INTERIOR_KINDS = ("free", "linear")
+#: ``control`` argument of optimize -> the kind of an interior arc
+CONTROL_KINDS = {"constant": "free", "linear": "linear"}
+
+
+# ---------------------------------------------------------------------------------------
+# arc structure
+# ---------------------------------------------------------------------------------------
+def _labels(pr: Problem, a: ArcSolution, Mb: float, d: int) -> list[str]:
+    """Per interval: ``upper``/``lower`` (torque at its bound), ``taut``, ``speed`` (the
+    constraint active at a node) or ``free`` (interior)."""
+    if a.arc.kind not in INTERIOR_KINDS:
+        return [a.arc.kind] * a.n
+    tol_M = 1e-5 * max(Mb, 1.0)
+    tol_taut = 1e-6
+    v_nodes = np.abs(a.node_states(d)[1])
+    out = []
+    for k in range(a.n):
+        M_lo, M_hi = min(a.M[k, 0], a.M[k, -1]), max(a.M[k, 0], a.M[k, -1])
+        if M_lo >= Mb - tol_M:
+            out.append("upper")
+        elif M_hi <= -Mb + tol_M:
+            out.append("lower")
+        elif a.taut[k].min() - pr.margin <= tol_taut:
+            out.append("taut")
+        elif pr.v_max is not None and v_nodes[k].max() >= pr.v_max * (1 - 1e-7):
+            out.append("speed")
+        else:
+            out.append("free")
+    return out
+
+
+def _structure(pr: Problem, sol: Solution, d: int) -> list[tuple[int, str, float, float, int]]:
+    """Arcs ``(mode, kind, t_start, t_end, stage-1 intervals)`` read from a solution."""
+    Mb = _bound_torque(pr, sol)
+    out = []
+    for a in sol.arcs:
+        labels = _labels(pr, a, Mb, d)
+        b = a.breaks
+        runs = []    # [label, k0, k1)
+        for k, lab in enumerate(labels):
+            if runs and runs[-1][0] == lab:
+                runs[-1][2] = k + 1
+            else:
+                runs.append([lab, k, k + 1])
+        changed = True
+        while changed and len(runs) > 1:
+            changed = False
+            for i, (lab, k0, k1) in enumerate(runs):
+                short = k1 - k0 <= 2
+                left = runs[i - 1][0] if i > 0 else None
+                right = runs[i + 1][0] if i + 1 < len(runs) else None
+                # a short interior run between constrained arcs (or at an end of the arc,
+                # next to one) is the interval holding the switch
+                absorb = (short and lab == "free" and (left, right) != (None, None)
+                          and "free" not in (left, right))
+                # an isolated touch of a constraint inside an interior arc
+                touch = k1 - k0 == 1 and lab != "free" and left == "free" and right == "free"
+                if touch:
+                    runs[i][0] = "free"
+                    changed = True
+                elif absorb:
+                    mid = 0.5 * (k0 + k1)
+                    if left is not None and right is not None:
+                        runs[i - 1][2] = mid
+                        runs[i + 1][1] = mid
+                    elif left is not None:
+                        runs[i - 1][2] = k1
+                    else:
+                        runs[i + 1][1] = k0
+                    del runs[i]
+                    changed = True
+                if changed:
+                    break
+            # merge neighbours with the same label
+            merged = []
+            for r in runs:
+                if merged and merged[-1][0] == r[0]:
+                    merged[-1][2] = r[2]
+                else:
+                    merged.append(list(r))
+            runs = merged
+
+        def time_at(k: float) -> float:
+            k0 = int(math.floor(k))
+            if k0 >= a.n:
+                return float(b[-1])
+            return float(b[k0] + (k - k0) * (b[k0 + 1] - b[k0]))
+
+        for lab, k0, k1 in runs:
+            out.append((a.arc.mode, lab, time_at(k0), time_at(k1), max(1, int(round(k1 - k0)))))
+    return out
+
+
+def _simplify(struct):
+    """Bang arcs next to interior arcs become part of them: a piecewise-constant torque
+    meets its bound exactly and the junction (a kink of M) costs no order, whereas a
+    separate arc adds a nearly flat unknown.  Boundary arcs (taut, speed) stay separate:
+    piecewise constant, they would satisfy the constraint only at the nodes."""
+    out = [list(a) for a in struct]
+    if any(a[1] == "free" for a in out):
+        for i, a in enumerate(out):
+            if a[1] in ("upper", "lower"):
+                left = out[i - 1] if i > 0 and out[i - 1][0] == a[0] else None
+                right = out[i + 1] if i + 1 < len(out) and out[i + 1][0] == a[0] else None
+                if (left is not None and left[1] == "free") or (right is not None and right[1] == "free"):
+                    a[1] = "free"
+    merged = []
+    for a in out:
+        if merged and merged[-1][0] == a[0] and merged[-1][1] == a[1]:
+            merged[-1][3] = a[3]
+            merged[-1][4] += a[4]
+        else:
+            merged.append(a)
+    return [tuple(a) for a in merged]
+
+
+def _bang_bang_junctions(struct) -> bool:
+    return any(a[0] == b[0] and {a[1], b[1]} == {"upper", "lower"} for a, b in zip(struct, struct[1:]))
+
+
+def _with_taut_junctions(struct):
+    """The structure with a short boundary arc of the taut-rope constraint inserted at every
+    direct switch between the two torque bounds (a tenth of the shorter neighbour)."""
+    out = []
+    for i, a in enumerate(struct):
+        a = list(a)
+        if out and out[-1][0] == a[0] and {out[-1][1], a[1]} == {"upper", "lower"}:
+            prev = out[-1]
+            dt = 0.1 * min(prev[3] - prev[2], a[3] - a[2])
+            out.append([a[0], "taut", prev[3] - dt / 2, prev[3] + dt / 2, 1])
+            prev[3] -= dt / 2
+            a[2] += dt / 2
+        out.append(a)
+    return [tuple(a) for a in out]
+
+
+def _arcs_from_structure(struct, control: str, free_min: int = ARC_INTERVALS) -> list[Arc]:
+    arcs = []
+    for mode, kind, _t0, _t1, n in struct:
+        if kind == "free":
+            arcs.append(Arc(mode, max(free_min, n), CONTROL_KINDS[control]))
+        else:
+            arcs.append(Arc(mode, ARC_INTERVALS, kind))
+    return arcs
+
+
+# ---------------------------------------------------------------------------------------
+# mesh of piecewise-constant arcs
+# ---------------------------------------------------------------------------------------
+def _equidistributed(a: ArcSolution, n_new: int, max_ratio: float = 8.0) -> np.ndarray:
+    """Interval fractions for ``n_new`` intervals that equidistribute the error of the torque
+    representation: h^3 |M'|^2 per interval for a piecewise-constant torque (h ~ |M'|^-2/3),
+    h^5 |M''|^2 for a piecewise-linear one (h ~ |M''|^-2/5).  The ratio of the largest to
+    the smallest interval is capped at ``max_ratio`` so that the states stay resolved."""
+    b = a.breaks
+    h = np.diff(b)
+    if a.n < 4:
+        return np.full(n_new, 1.0 / n_new)
+    if a.arc.kind == "linear":
+        M = np.append(a.M[:, 0], a.M[-1, -1])
+        d1 = np.diff(M) / h
+        mid = 0.5 * (b[:-1] + b[1:])
+        d2 = np.gradient(d1, mid)
+        rho = np.abs(d2) ** 0.4
+    else:
+        mid = 0.5 * (b[:-1] + b[1:])
+        rho = np.abs(np.gradient(a.M[:, 0], mid)) ** (2.0 / 3.0)
+    rho = np.convolve(np.pad(rho, 2, mode="edge"), np.ones(5) / 5, mode="valid")
+    top = float(rho.max())
+    if not top > 0 or not np.all(np.isfinite(rho)):
+        return np.full(n_new, 1.0 / n_new)
+    rho = np.maximum(rho, top / max_ratio)
+    cdf = np.concatenate([[0.0], np.cumsum(rho * h)])
+    levels = np.linspace(0.0, cdf[-1], n_new + 1)
+    new_b = np.interp(levels, cdf, b)
+    fr = np.diff(new_b)
+    return fr / fr.sum()
+
+
+def _uniform(arcs: Sequence[Arc]) -> list[np.ndarray]:
+    return [np.full(a.intervals, 1.0 / a.intervals) for a in arcs]
+
+
