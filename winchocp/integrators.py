@@ -5,7 +5,11 @@ stretch [t_start, t_start + span] in the scaled time tau in [0, 1], t = t_start 
 with ``t_start`` and ``span`` appended to the DAE parameters: the same integrator serves every
 stretch of every run.  IDAS integrates the DAE with S algebraic; CVODES the ODE form with S
 eliminated (Adams-Moulton: the equations are not stiff).  Both carry the work of the torque,
-W = integral of M omega dt, as an error-controlled quadrature.
+W = integral of M omega dt, as a third differential state (W' = M omega, error-controlled):
+one right-hand side for all three, where a SUNDIALS quadrature costs a second callback per
+step (measured: IDAS 1.36 ms against 0.90 ms for case 1, and W to 2e-12 J instead of 7e-9 J).
+
+Integrators are called through CasADi's buffer API (:mod:`winchocp.fastcall`).
 """
 from __future__ import annotations
 
@@ -17,19 +21,21 @@ import casadi as ca
 import numpy as np
 
 from .models import DAE
+from .fastcall import buffered
 from .vectorize import evaluate
 
 METHODS = ("idas", "cvodes")
 _CACHE: dict[tuple, ca.Function] = {}
 _MAP_CACHE: dict[tuple, ca.Function] = {}
+_MAP_CACHE_SIZE = 32
 _STDERR_SINK = None
 
 
 def integrator(dae: DAE, method: str, rtol: float, atol: float, n: int) -> ca.Function:
     """Integrator of one stretch with ``n`` equally spaced outputs (tau = 1/n, ..., 1).
 
-    Inputs ``x0``, ``z0`` (IDAS only), ``p = [dae.p, t_start, span]``; outputs ``xf``,
-    ``zf`` (IDAS) and ``qf``, the work of the torque since ``t_start`` (J).
+    Inputs ``x0 = [x, v, W]``, ``z0`` (IDAS only), ``p = [dae.p, t_start, span]``; outputs
+    ``xf`` (x, v and the work of the torque W, J) and ``zf`` (IDAS).
     """
     key = (id(dae), method, rtol, atol, n)
     if key not in _CACHE:
@@ -47,11 +53,11 @@ def integrator(dae: DAE, method: str, rtol: float, atol: float, n: int) -> ca.Fu
         inside = ca.vertcat(ca.fmin(ca.fmax(dae.x[0], 0), length), dae.x[1])
         old = ca.vertcat(dae.t, dae.x)
         new = ca.vertcat(t_start + span * tau, inside)
-        spec = {"t": tau, "x": dae.x, "p": ca.vertcat(dae.p, t_start, span),
-                "ode": span * ca.vertcat(dae.x[1], ca.substitute(base["ode"][1], old, new)),
-                "quad": span * ca.substitute(power, old, new)}
-        opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 50000, "quad_err_con": True,
-                "disable_internal_warnings": True}
+        work = ca.SX.sym("W")
+        spec = {"t": tau, "x": ca.vertcat(dae.x, work), "p": ca.vertcat(dae.p, t_start, span),
+                "ode": span * ca.vertcat(dae.x[1], ca.substitute(base["ode"][1], old, new),
+                                         ca.substitute(power, old, new))}
+        opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 50000, "disable_internal_warnings": True}
         if explicit:
             opts.update(linear_multistep_method="adams", nonlinear_solver_iteration="functional")
         else:  # error control on x, v only: S follows from them (index 1), and near x = l,
@@ -70,6 +76,8 @@ def mapped(f: ca.Function, batch: int) -> ca.Function:
         return f
     key = (id(f), batch)
     if key not in _MAP_CACHE:
+        if len(_MAP_CACHE) >= _MAP_CACHE_SIZE:  # batch sizes vary run to run: keep the newest
+            _MAP_CACHE.pop(next(iter(_MAP_CACHE)))
         _MAP_CACHE[key] = f.map(batch, "thread", 2)
     return _MAP_CACHE[key]
 
@@ -89,62 +97,62 @@ def run_batch(f: ca.Function, dae: DAE, method: str, x0, p, stats: list | None =
     """Integrate B stretches in one mapped call.
 
     ``x0`` is (2, B), ``p`` (P + 2, B).  Returns ``X`` (B, 2, n), ``Z`` (B, n; the
-    integrator's own S, NaN for CVODES), ``Q`` (B, n)
-    and a list with the exception of every stretch that failed (None where it succeeded).
-    A failure of the mapped call is narrowed down by integrating the stretches one by one.
-    ``stats`` (one dict per stretch) receives integrator counters where they are available.
+    integrator's own S, NaN for CVODES), ``W`` (B, n; the work since the start of the
+    stretch) and a list with the exception of every stretch that failed (None where it
+    succeeded).  A failure of the mapped call is narrowed down by integrating the stretches
+    one by one.  ``stats`` (one dict per stretch) receives integrator counters where they
+    are available.
     """
     batch = x0.shape[1]
-    n = f.size2_out("xf")
+    n = f.size2_out(0)
     z0 = consistent_tension(dae, p[-2], x0, p[:-2]) if method == "idas" else None
     errors: list = [None] * batch
     try:
-        out = _call(f, batch, x0, z0, p, method)
-        X, Q = np.asarray(out["xf"]), np.asarray(out["qf"])
-        Z = np.asarray(out["zf"]) if method == "idas" else None
+        XW, Z = _call(f, batch, np.vstack([x0, np.zeros((1, batch))]), z0, p, method)
         if batch == 1 and stats is not None:
-            st = f.stats()
+            st = buffered(f).stats()
             for key, name in (("steps", "nsteps"), ("rhs_evals", "nfevals"), ("jac_evals", "nlinsetups")):
                 stats[0][key] += int(st.get(name, 0))
     except RuntimeError as err:
         if batch == 1:
             errors[0] = err
-            X, Z, Q = np.full((2, n), np.nan), np.full((1, n), np.nan), np.full((1, n), np.nan)
+            XW, Z = np.full((3, n), np.nan), np.full((1, n), np.nan)
         else:
-            X, Z, Q = np.zeros((2, n * batch)), np.zeros((1, n * batch)), np.zeros((1, n * batch))
+            XW, Z = np.zeros((3, n * batch)), np.zeros((1, n * batch))
             for k in range(batch):
                 sl = slice(k * n, (k + 1) * n)
-                xk, zk, qk, ek = run_batch(f, dae, method, x0[:, k:k + 1], p[:, k:k + 1],
+                xk, zk, wk, ek = run_batch(f, dae, method, x0[:, k:k + 1], p[:, k:k + 1],
                                            None if stats is None else stats[k:k + 1])
-                X[:, sl], Q[:, sl], errors[k] = xk[0], qk[0], ek[0]
-                if Z is not None:
-                    Z[:, sl] = zk[0]
+                XW[:2, sl], XW[2, sl], Z[:, sl], errors[k] = xk[0], wk[0], zk[0], ek[0]
     if stats is not None:
         for s in stats:
             s["integrator_calls"] += 1
-    X = X.reshape(2, batch, n).transpose(1, 0, 2)
-    Q = Q.reshape(batch, n)
-    Z = np.full((batch, n), np.nan) if Z is None else Z.reshape(batch, n)  # CVODES has no S
-    return X, Z, Q, errors
+    X = XW[:2].reshape(2, batch, n).transpose(1, 0, 2)
+    W = XW[2].reshape(batch, n)
+    Z = np.full((batch, n), np.nan) if method != "idas" else Z.reshape(batch, n)  # CVODES has no S
+    return X, Z, W, errors
 
 
-def _call(f: ca.Function, batch: int, x0, z0, p, method: str) -> dict:
-    """IDAS is handed the exact consistent S, and IDACalcIC then only has to find the state
-    derivatives; its line search is seen to fail now and then when the S it is handed is
-    already consistent (near x = l).  On that failure the call is repeated with S offset,
-    which IDACalcIC corrects in one Newton step (the algebraic equation is linear in S).
+def _call(f: ca.Function, batch: int, x0, z0, p, method: str):
+    """(xf, zf) of the (mapped) integrator.  IDAS is handed the exact consistent S, and
+    IDACalcIC then only has to find the state derivatives; its line search is seen to fail
+    now and then when the S it is handed is already consistent (near x = l).  On that
+    failure the call is repeated with S offset, which IDACalcIC corrects in one Newton step
+    (the algebraic equation is linear in S).
     """
-    args = {"x0": x0, "p": p}
-    if method == "idas":
-        args["z0"] = z0
+    g = buffered(mapped(f, batch))
+    zf = 1 if method == "idas" else None
+    inputs = [x0, z0 if method == "idas" else 0.0, p]
     try:
         with captured_stderr():
-            return mapped(f, batch)(**args)
+            out = g(*inputs)
     except RuntimeError as err:
         if method != "idas" or "IDACalcIC" not in str(err):
             raise
+        inputs[1] = z0 + 1.0 + np.abs(z0)
         with captured_stderr():
-            return mapped(f, batch)(**{**args, "z0": z0 + 1.0 + np.abs(z0)})
+            out = g(*inputs)
+    return out[0], (out[zf] if zf else None)
 
 
 @contextlib.contextmanager
@@ -153,20 +161,28 @@ def captured_stderr():
     global _STDERR_SINK
     if _STDERR_SINK is None:
         _STDERR_SINK = tempfile.TemporaryFile()
-    sink = _STDERR_SINK
-    sink.seek(0)
-    sink.truncate()
+    sink = _STDERR_SINK.fileno()
     saved = os.dup(2)
-    os.dup2(sink.fileno(), 2)
+    os.dup2(sink, 2)
     try:
         yield
     except RuntimeError as err:
         os.dup2(saved, 2)
-        sink.seek(0)
-        text = " ".join(sink.read().decode(errors="replace").split())
+        text = _drain(sink)
         if text:
             raise RuntimeError(f"{err} SUNDIALS: {text}") from None
         raise
     finally:
         os.dup2(saved, 2)
         os.close(saved)
+        if os.lseek(sink, 0, os.SEEK_CUR):  # messages of a call that succeeded: dropped
+            _drain(sink)
+
+
+def _drain(fd: int) -> str:
+    size = os.lseek(fd, 0, os.SEEK_CUR)
+    os.lseek(fd, 0, os.SEEK_SET)
+    text = os.read(fd, size).decode(errors="replace") if size else ""
+    os.lseek(fd, 0, os.SEEK_SET)
+    os.ftruncate(fd, 0)
+    return " ".join(text.split())

@@ -11,6 +11,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from .fastcall import buffered
+
 _UNARY = {
     ca.OP_ASSIGN: lambda a: a, ca.OP_NEG: np.negative, ca.OP_SQ: np.square, ca.OP_SQRT: np.sqrt,
     ca.OP_FABS: np.abs, ca.OP_EXP: np.exp, ca.OP_LOG: np.log, ca.OP_SIN: np.sin, ca.OP_COS: np.cos,
@@ -54,7 +56,7 @@ class Vectorized:
         if cols == 0 or any(np.size(a) == 0 for a in args):
             return np.zeros((self.f.nnz_out(0), 0))
         if not self.supported or cols < _REPLAY_FROM:
-            return np.asarray(self.f(*args)).reshape(-1, cols)
+            return self._by_column(args, cols)
         inputs = [np.atleast_2d(np.asarray(a, dtype=float)) for a in args]
         work: dict[int, np.ndarray] = {}
         out = np.zeros((self.n_out, cols))
@@ -71,6 +73,17 @@ class Vectorized:
                     work[res[0]] = _BINARY[op](work[arg[0]], work[arg[1]])
                 else:
                     work[res[0]] = _UNARY[op](work[arg[0]])
+        return out
+
+
+    def _by_column(self, args, cols: int) -> np.ndarray:
+        """Column by column through CasADi's buffer API (cheaper than a replay on few columns)."""
+        call = buffered(self.f)
+        columns = [np.broadcast_to(np.atleast_2d(np.asarray(a, dtype=float)),
+                                   (self.f.size1_in(i), cols)) for i, a in enumerate(args)]
+        out = np.empty((self.f.nnz_out(0), cols))
+        for k in range(cols):
+            out[:, k] = call(*(c[:, k:k + 1] for c in columns))[0].ravel()
         return out
 
 

@@ -1,0 +1,61 @@
+"""Calling CasADi Functions from numpy without the DM round trip.
+
+``f(x, p)`` from Python converts every argument to a DM and every result back: about 30 us
+per call, more than the evaluation of a small SX function (~0.3 us) or a share of an
+integration that matters when a run makes a few calls.  CasADi's buffer API binds numpy
+arrays to the function's memory once; a call is then a copy in, the evaluation, a copy out.
+"""
+from __future__ import annotations
+
+import threading
+
+import casadi as ca
+import numpy as np
+
+_BUFFERS: dict[tuple, "Buffered"] = {}
+_MAX_BUFFERS = 256
+
+
+class Buffered:
+    """A dense CasADi Function called through its buffer API.
+
+    ``Buffered(f)(*inputs)``: each input is an array of the input's shape (or broadcastable
+    to it); returns the outputs as 2-D numpy arrays (copies).  A failed evaluation raises
+    RuntimeError, as a normal call does.  One buffer per thread (the buffer is the memory).
+    """
+
+    def __init__(self, f: ca.Function):
+        sparse = [f.name_in(i) for i in range(f.n_in()) if not f.sparsity_in(i).is_dense()]
+        sparse += [f.name_out(i) for i in range(f.n_out()) if not f.sparsity_out(i).is_dense()]
+        if sparse:
+            raise ValueError(f"Buffered needs dense inputs and outputs; {f.name()} has sparse {sparse}")
+        self.f = f
+        self.buffer, self.trigger = f.buffer()
+        self.args = [np.zeros((f.size2_in(i), f.size1_in(i))) for i in range(f.n_in())]
+        self.res = [np.zeros((f.size2_out(i), f.size1_out(i))) for i in range(f.n_out())]
+        for i, a in enumerate(self.args):  # C-order (cols, rows) = CasADi's column-major
+            self.buffer.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self.buffer.set_res(i, memoryview(r))
+
+    def __call__(self, *inputs) -> list[np.ndarray]:
+        for a, value in zip(self.args, inputs):
+            a.T[...] = value
+        self.trigger()
+        if self.buffer.ret():  # a Map over threads reports a failed column here, not by raising
+            raise RuntimeError(f"Evaluation of {self.f.name()} failed")
+        return [r.T.copy() for r in self.res]
+
+    def stats(self) -> dict:
+        return self.buffer.stats()
+
+
+def buffered(f: ca.Function) -> Buffered:
+    """The cached :class:`Buffered` caller of ``f`` for the current thread."""
+    key = (id(f), threading.get_ident())
+    caller = _BUFFERS.get(key)
+    if caller is None or caller.f is not f:
+        if len(_BUFFERS) >= _MAX_BUFFERS:
+            _BUFFERS.pop(next(iter(_BUFFERS)))
+        caller = _BUFFERS[key] = Buffered(f)
+    return caller
