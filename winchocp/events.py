@@ -10,6 +10,7 @@ lockstep so that one mapped integrator call serves a whole batch of runs.
 """
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import numpy as np
@@ -63,45 +64,60 @@ def crossings(guards: np.ndarray, rates: np.ndarray, dt: np.ndarray, directions:
 
 def _hermite_peak(h0, h1, b0, b1) -> np.ndarray:
     """Where in (0, 1) the cubic Hermite interpolant (values h, scaled slopes b) reaches its
-    largest value if that value is >= 0; NaN elsewhere."""
-    A = 2 * h0 + b0 - 2 * h1 + b1
+    largest value if that value is >= 0; NaN elsewhere.  (Scalar code: candidates are few.)"""
+    return np.array([_cubic_peak(*q) for q in zip(h0.tolist(), h1.tolist(), b0.tolist(), b1.tolist())])
+
+
+def _cubic_peak(h0: float, h1: float, b0: float, b1: float) -> float:
+    A = 2 * h0 + b0 - 2 * h1 + b1  # h(s) = ((A s + B) s + C) s + h0
     B = -3 * h0 - 2 * b0 + 3 * h1 - b1
     C = b0
-    best = np.full(h0.shape, np.nan)
-    top = np.full(h0.shape, -np.inf)
-    disc = B * B - 3 * A * C
-    with np.errstate(invalid="ignore", divide="ignore"):
-        root = np.sqrt(np.where(disc >= 0, disc, np.nan))
-        cands = [(-B + root) / (3 * A), (-B - root) / (3 * A),
-                 np.where(A == 0, -C / (2 * B), np.nan)]
-    for s in cands:
-        ok = np.isfinite(s) & (s > 0) & (s < 1)
-        s = np.where(ok, s, 0.5)
-        val = ((A * s + B) * s + C) * s + h0
-        better = ok & (val >= 0) & (val > top)
-        best = np.where(better, s, best)
-        top = np.where(better, val, top)
+    if A != 0:
+        disc = B * B - 3 * A * C
+        if disc < 0:
+            return math.nan
+        root = math.sqrt(disc)
+        stationary = ((-B + root) / (3 * A), (-B - root) / (3 * A))
+    else:
+        stationary = (-C / (2 * B),) if B != 0 else ()
+    best, top = math.nan, -math.inf
+    for s in stationary:
+        if 0 < s < 1:
+            val = ((A * s + B) * s + C) * s + h0
+            if val >= 0 and val > top:
+                best, top = s, val
     return best
 
 
-def hermite_root(t0, t1, h0, h1, d0, d1, iterations: int = 30) -> np.ndarray:
+def hermite_root(t0, t1, h0, h1, d0, d1, iterations: int = 60) -> np.ndarray:
     """Root in (t0, t1) of the cubic Hermite interpolant of h (h0 < 0 <= h1): a first guess
-    that the integrator-backed Newton iteration then finishes."""
+    that the integrator-backed Newton iteration then finishes.  Newton on the cubic,
+    safeguarded by its bracket (bisection where a step would leave it)."""
     out = np.empty(len(t0))
-    for k in range(len(t0)):
-        dt = t1[k] - t0[k]
-        a0, a1, b0, b1 = h0[k], h1[k], dt * d0[k], dt * d1[k]
+    for k, (ta, tb, a0, a1, da, db) in enumerate(zip(np.asarray(t0).tolist(), np.asarray(t1).tolist(),
+                                                      np.asarray(h0).tolist(), np.asarray(h1).tolist(),
+                                                      np.asarray(d0).tolist(), np.asarray(d1).tolist())):
+        dt = tb - ta
+        b0, b1 = dt * da, dt * db
+        A = 2 * a0 + b0 - 2 * a1 + b1
+        B = -3 * a0 - 2 * b0 + 3 * a1 - b1
         lo, hi = 0.0, 1.0
+        s = -a0 / (a1 - a0) if a1 != a0 else 0.5  # secant start
         for _ in range(iterations):
-            s = 0.5 * (lo + hi)
-            s2 = s * s
-            s3 = s2 * s
-            val = (2 * s3 - 3 * s2 + 1) * a0 + (s3 - 2 * s2 + s) * b0 + (3 * s2 - 2 * s3) * a1 + (s3 - s2) * b1
+            val = ((A * s + B) * s + b0) * s + a0
             if val < 0:
                 lo = s
             else:
                 hi = s
-        out[k] = t0[k] + 0.5 * (lo + hi) * dt
+            slope = (3 * A * s + 2 * B) * s + b0
+            nxt = s - val / slope if slope != 0 else 0.5 * (lo + hi)
+            if not lo < nxt < hi:
+                nxt = 0.5 * (lo + hi)
+            if abs(nxt - s) <= 1e-15 or hi - lo <= 1e-15:
+                s = nxt
+                break
+            s = nxt
+        out[k] = ta + s * dt
     return out
 
 

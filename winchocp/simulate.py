@@ -272,9 +272,12 @@ def _locate(dae, method, f_step, act, requests, T, XX, QQ, P, G, D, directions):
     x_lo, x_hi, p_lo = XX[ri, :, ji].T, XX[ri, :, ji + 1].T, P[:-2, ri]
     h_lo, h_hi = d * G[ei, ri, ji], d * G[ei, ri, ji + 1]
     d_lo, d_hi = d * D[ei, ri, ji], d * D[ei, ri, ji + 1]
-    _, _, xd, xdd, pw = _guards(dae, t_hi, x_hi, p_lo)
-    hi_payload = [(x_hi[:, n], QQ[r, j + 1] - QQ[r, j], xd[:, n], xdd[:, n], pw[n])
-                  for n, (r, j) in enumerate(zip(ri, ji))]
+    hi_payload = [None] * len(ri)  # needed only where the crossing is the grid point itself
+    at_hi = np.flatnonzero(h_hi == 0)
+    if at_hi.size:
+        _, _, xd, xdd, pw = _guards(dae, t_hi[at_hi], x_hi[:, at_hi], p_lo[:, at_hi])
+        for n, q in enumerate(at_hi):
+            hi_payload[q] = (x_hi[:, q], QQ[ri[q], ji[q] + 1] - QQ[ri[q], ji[q]], xd[:, n], xdd[:, n], pw[n])
 
     def evaluate(idx, t):
         pp = np.vstack([p_lo[:, idx], t_lo[idx], t - t_lo[idx]])

@@ -79,11 +79,11 @@ class Vectorized:
     def _by_column(self, args, cols: int) -> np.ndarray:
         """Column by column through CasADi's buffer API (cheaper than a replay on few columns)."""
         call = buffered(self.f)
-        columns = [np.broadcast_to(np.atleast_2d(np.asarray(a, dtype=float)),
-                                   (self.f.size1_in(i), cols)) for i, a in enumerate(args)]
+        args = [np.asarray(a, dtype=float) for a in args]
+        wide = [a.ndim == 2 and a.shape[1] > 1 for a in args]  # the others are one column for all
         out = np.empty((self.f.nnz_out(0), cols))
         for k in range(cols):
-            out[:, k] = call(*(c[:, k:k + 1] for c in columns))[0].ravel()
+            out[:, k] = call(*(a[:, k:k + 1] if w else a for a, w in zip(args, wide)))[0].ravel()
         return out
 
 
