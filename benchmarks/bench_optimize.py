@@ -230,7 +230,6 @@ def run_winchocp(objective: str, changed: float):
     prob = pr.prob()
     base = _setup("ex1", objective, params, None).prob()
     sol0 = tr.solve(base, fr, tr.initial(_grid_guess(res), [res.T], fr, base))
-    tr.warm_solver    # built once, like the NLP (not part of a re-solve)
     times = []
     for _ in range(REPEAT):
         t0 = time.perf_counter()

@@ -50,6 +50,9 @@ KINDS = ("free", "linear", "upper", "lower", "taut", "speed")
 #: Meshes up to this many intervals are expanded to SX before IPOPT sees them.
 EXPAND_LIMIT = 400
 OBJECTIVES = ("time", "effort", "peak")
+#: A cached NLP restarts from its last solution when no number of the problem changed by
+#: more than this (relative); otherwise from the initial guess.
+RESTART_CHANGE = 0.1
 
 #: IPOPT options used for every solve (tolerances are those the refinement relies on).
 IPOPT_OPTIONS = {
@@ -68,7 +71,12 @@ IPOPT_OPTIONS = {
 }
 
 
-#: Extra IPOPT options of a warm-started re-solve of the same NLP.
+#: Extra IPOPT options of every solve: a warm start from the given primal and dual values
+#: (zero multipliers from an initial guess) with a small initial barrier parameter.  From
+#: a simulated guess this takes about half the iterations of IPOPT's default start (case 1
+#: at 100 intervals: 24 instead of 47 for ``time``, 11 instead of 18 for ``effort``); a
+#: re-solve from a previous solution takes a few.  Should it fail, the solve is repeated
+#: with IPOPT's default start (:attr:`Transcription.cold_solver`, built on first need).
 WARM_OPTIONS = {
     "ipopt.warm_start_init_point": "yes",
     "ipopt.warm_start_bound_push": 1e-6,
@@ -486,8 +494,9 @@ class Transcription:
         self.expanded = total <= EXPAND_LIMIT if expand is None else bool(expand)
         self._nlp = nlp
         self.solver = ca.nlpsol(f"ocp_{case}_{objective}", "ipopt", nlp,
-                                dict(IPOPT_OPTIONS, expand=self.expanded))
-        self._warm_solver = None
+                                dict(IPOPT_OPTIONS, expand=self.expanded, **WARM_OPTIONS))
+        self._cold_solver = None
+        self._last: tuple[np.ndarray, Solution] | None = None
         self.build_s = time.perf_counter() - t_build
 
     # -- numbers of a problem -----------------------------------------------------------------
@@ -612,31 +621,53 @@ class Transcription:
             t_arc += Dur
         return w0
 
+    @staticmethod
+    def _numbers(prob: Mapping[str, Any]) -> np.ndarray:
+        keys = ("Mmax", "x0", "v0", "taut_margin", "target", "T", "v_max", "dM_max")
+        vals = [np.nan if prob.get(k) is None else float(prob[k]) for k in keys]
+        return np.concatenate([vals, np.asarray(prob["phys"], float)])
+
+    def restart_point(self, prob: Mapping[str, Any], rel: float = RESTART_CHANGE) -> "Solution | None":
+        """The last solution of this NLP if it was solved for numbers within ``rel``
+        (relative) of ``prob``'s: a starting point for IPOPT closer than any guess (a
+        re-solve after a small parameter change); None otherwise."""
+        if self._last is None:
+            return None
+        old, sol = self._last
+        new = self._numbers(prob)
+        if not np.array_equal(np.isnan(old), np.isnan(new)):
+            return None
+        ok = ~np.isnan(new)
+        change = np.abs(new[ok] - old[ok]) / np.maximum(np.abs(old[ok]), 1e-3)
+        return sol if change.size == 0 or change.max() <= rel else None
+
     @property
-    def warm_solver(self):
-        """The same NLP with IPOPT set up for a warm start (primal and dual), built lazily."""
-        if self._warm_solver is None:
-            opts = dict(IPOPT_OPTIONS, expand=self.expanded)
-            opts.update(WARM_OPTIONS)
-            self._warm_solver = ca.nlpsol(f"ocp_{self.case}_{self.objective}_warm", "ipopt",
-                                          self._nlp, opts)
-        return self._warm_solver
+    def cold_solver(self):
+        """The same NLP with IPOPT's default starting point (a fallback), built lazily."""
+        if self._cold_solver is None:
+            self._cold_solver = ca.nlpsol(f"ocp_{self.case}_{self.objective}_cold", "ipopt",
+                                          self._nlp, dict(IPOPT_OPTIONS, expand=self.expanded))
+        return self._cold_solver
 
     def solve(self, prob: Mapping[str, Any], fracs: Sequence[np.ndarray], w0: np.ndarray,
               warm: "Solution | None" = None) -> Solution:
-        """Solve for the numbers in ``prob``; ``warm``: a solution of this same NLP whose
-        primal and dual values start a warm-started IPOPT (a re-solve)."""
+        """Solve for the numbers in ``prob`` from ``w0``; ``warm``: a solution of this same
+        NLP whose multipliers start IPOPT too (a re-solve).  A failed solve is repeated
+        from ``w0`` with IPOPT's default start."""
         lbw, ubw, lbg, ubg = self.bounds(prob)
         p = self.parameters(prob, fracs)
         w0 = np.clip(w0, lbw, ubw)
-        t_s = time.perf_counter()
+        args = dict(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
         if warm is not None and warm.w.size == self.nw:
-            solver = self.warm_solver
-            res = solver(x0=np.clip(warm.w, lbw, ubw), p=p, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg,
-                         lam_x0=warm.lam_x, lam_g0=warm.lam_g)
-        else:
-            solver = self.solver
+            args.update(x0=np.clip(warm.w, lbw, ubw), lam_x0=warm.lam_x, lam_g0=warm.lam_g)
+        t_s = time.perf_counter()
+        solver = self.solver
+        res = solver(**args)
+        iterations = int(solver.stats().get("iter_count", 0))
+        if not solver.stats().get("success", False):
+            solver = self.cold_solver
             res = solver(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
+            iterations += int(solver.stats().get("iter_count", 0))
         solve_s = time.perf_counter() - t_s
         stats = solver.stats()
         w = np.asarray(res["x"]).ravel()
@@ -646,11 +677,14 @@ class Transcription:
         f = float(res["f"]) * prob["obj_scale"]
         if self.objective == "time":
             f = arcs[-1].t_end
-        return Solution(status=stats.get("return_status", "unknown"),
-                        success=bool(stats.get("success", False)),
-                        iterations=int(stats.get("iter_count", 0)), solve_s=solve_s,
-                        objective=f, arcs=arcs, w=w, lam_g=lam_g, lam_x=lam_x,
-                        peak=float(w[self.W.slice("peak")][0]) if self.objective == "peak" else None)
+        out = Solution(status=stats.get("return_status", "unknown"),
+                       success=bool(stats.get("success", False)),
+                       iterations=iterations, solve_s=solve_s,
+                       objective=f, arcs=arcs, w=w, lam_g=lam_g, lam_x=lam_x,
+                       peak=float(w[self.W.slice("peak")][0]) if self.objective == "peak" else None)
+        if out.success:
+            self._last = (self._numbers(prob), out)
+        return out
 
     def unpack(self, w: np.ndarray, fracs, prob) -> list[ArcSolution]:
         W, d, F, tau = self.W, self.degree, self.F, self.tau

@@ -168,9 +168,11 @@ def _solve(pr: Problem, arcs, fracs, guess: Callable, durations, degree, warm: S
     if pr.objective == "peak":
         prob["peak_guess"] = (warm.peak if warm is not None and warm.peak is not None
                               else float(np.max(np.abs(guess(np.linspace(0, sum(durations), 50))[3]))))
-    w0 = tr.initial(guess, durations, fracs, prob)
     t0 = time.perf_counter()
-    sol = tr.solve(prob, fracs, w0)
+    start = tr.restart_point(prob)
+    sol = tr.solve(prob, fracs, start.w, warm=start) if start is not None else None
+    if sol is None or not sol.success:   # no close previous solution: start from the guess
+        sol = tr.solve(prob, fracs, tr.initial(guess, durations, fracs, prob))
     sol.solve_s = time.perf_counter() - t0
     return tr, sol
 
