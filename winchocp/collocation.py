@@ -48,7 +48,7 @@ from .models import get_model
 
 KINDS = ("free", "linear", "upper", "lower", "taut", "speed")
 #: Meshes up to this many intervals are expanded to SX before IPOPT sees them.
-EXPAND_LIMIT = 400
+EXPAND_LIMIT = 150
 OBJECTIVES = ("time", "effort", "peak")
 #: A cached NLP restarts from its last solution when no number of the problem changed by
 #: more than this (relative); otherwise from the initial guess.

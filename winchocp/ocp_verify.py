@@ -109,13 +109,10 @@ def verify(pr, sol: Solution, degree: int, substeps: int = VERIFY_SUBSTEPS) -> d
     used_tol = [VERIFY_RTOL]
     i_M = pr.F.i_M
 
+    checks: dict[int, list] = {}    # mode -> [(tg, X, M)]: checked at once at the end
+
     def check(tg, X, M, mode):
-        nonlocal viol
-        E = np.asarray(ex.map(tg.size)(tg[None, :], X, p_full(pr, M, mode)))
-        v = [pr.margin - E[0].min(), np.max(np.abs(M)) - pr.Mmax]
-        if pr.v_max is not None:
-            v.append(np.max(np.abs(X[1])) - pr.v_max)
-        viol = max(viol, *v)
+        checks.setdefault(mode, []).append((tg, X, M))
 
     def span(arc, t0, dur, x_start, M_val, pts):
         """Integrate ``dur`` from ``x_start``; torque M_val (fixed kinds) or algebraic."""
@@ -125,8 +122,7 @@ def verify(pr, sol: Solution, degree: int, substeps: int = VERIFY_SUBSTEPS) -> d
         for tol in (VERIFY_RTOL,) + VERIFY_FALLBACK:
             last = tol == VERIFY_FALLBACK[-1]
             try:
-                with captured_stderr():
-                    out = _span(arc, t0, dur, x_start, M_val, pts, kind, tol)
+                out = _span(arc, t0, dur, x_start, M_val, pts, kind, tol)
             except RuntimeError:
                 if last:
                     raise
@@ -161,33 +157,41 @@ def verify(pr, sol: Solution, degree: int, substeps: int = VERIFY_SUBSTEPS) -> d
         X = np.asarray(res["xf"])
         return t0 + dur * np.linspace(0.0, 1.0, pts + 1), X, M
 
-    for ia, a in enumerate(sol.arcs):
-        arc = a.arc
-        nxt = sol.arcs[ia + 1].arc if ia + 1 < len(sol.arcs) else None
-        mode_change = nxt is not None and nxt.mode != arc.mode
-        h = a.duration * a.frac
-        if arc.kind == "free":
-            pieces = [(h[k], a.M[k, 0], substeps) for k in range(a.n)]
-        elif arc.kind == "linear":
-            pieces = [(h[k], (a.M[k, 0], a.M[k, -1]), substeps) for k in range(a.n)]
-        else:
-            M_val = {"upper": Mb, "lower": -Mb}.get(arc.kind, a.M[0, 0])
-            pieces = [(a.duration, M_val, a.n * substeps)]
-        for j, (dur, M_val, pts) in enumerate(pieces):
-            x_start = xk.copy()
-            tg, X, M = span(arc, t_now, dur, x_start, M_val, pts)
-            if j == len(pieces) - 1 and mode_change:
-                # the model switches mode where the guard vanishes: move the arc end there
-                for _ in range(8):
-                    E = np.asarray(ex(tg[-1], X[:, -1], p_full(pr, M[-1], arc.mode)[:, 0])).ravel()
-                    gval, gdot = E[2], E[3] * X[1, -1] + E[4] * E[5]
-                    if abs(gval) < 1e-13 * max(1.0, pr.values["l"]) or gdot == 0.0:
-                        break
-                    dur = dur - gval / gdot
-                    tg, X, M = span(arc, t_now, dur, x_start, M_val, pts)
-            check(tg, X, M, arc.mode)
-            xk = X[:, -1]
-            t_now = float(tg[-1])
+    with captured_stderr():    # SUNDIALS' messages (of spans retried at a looser tolerance)
+        for ia, a in enumerate(sol.arcs):
+            arc = a.arc
+            nxt = sol.arcs[ia + 1].arc if ia + 1 < len(sol.arcs) else None
+            mode_change = nxt is not None and nxt.mode != arc.mode
+            h = a.duration * a.frac
+            if arc.kind == "free":
+                pieces = [(h[k], a.M[k, 0], substeps) for k in range(a.n)]
+            elif arc.kind == "linear":
+                pieces = [(h[k], (a.M[k, 0], a.M[k, -1]), substeps) for k in range(a.n)]
+            else:
+                M_val = {"upper": Mb, "lower": -Mb}.get(arc.kind, a.M[0, 0])
+                pieces = [(a.duration, M_val, a.n * substeps)]
+            for j, (dur, M_val, pts) in enumerate(pieces):
+                x_start = xk.copy()
+                tg, X, M = span(arc, t_now, dur, x_start, M_val, pts)
+                if j == len(pieces) - 1 and mode_change:
+                    # the model switches mode where the guard vanishes: move the arc end there
+                    for _ in range(8):
+                        E = np.asarray(ex(tg[-1], X[:, -1], p_full(pr, M[-1], arc.mode)[:, 0])).ravel()
+                        gval, gdot = E[2], E[3] * X[1, -1] + E[4] * E[5]
+                        if abs(gval) < 1e-13 * max(1.0, pr.values["l"]) or gdot == 0.0:
+                            break
+                        dur = dur - gval / gdot
+                        tg, X, M = span(arc, t_now, dur, x_start, M_val, pts)
+                check(tg, X, M, arc.mode)
+                xk = X[:, -1]
+                t_now = float(tg[-1])
+    for mode, parts in checks.items():   # S/ms, |M| and |v| on the re-simulation grid
+        tg, X, M = (np.concatenate(z, axis=-1) for z in zip(*parts))
+        E = np.asarray(ex.map(tg.size)(tg[None, :], X, p_full(pr, M, mode)))
+        v = [pr.margin - E[0].min(), np.max(np.abs(M)) - pr.Mmax]
+        if pr.v_max is not None:
+            v.append(np.max(np.abs(X[1])) - pr.v_max)
+        viol = max(viol, *v)
     return dict(x_error=float(abs(xk[0] - pr.target)), v_error=float(abs(xk[1])),
                 max_path_violation=float(max(viol, 0.0)), T=float(t_now), integrator_calls=calls,
                 rtol=used_tol[0])

@@ -71,6 +71,9 @@ STATE_TOL = 1e-7
 PATH_TOL = 1e-7
 MAX_REFINEMENTS = 5
 MAX_INTERVALS = 1600
+#: From this many first-mesh intervals on, a uniform solve on SEQUENCE_INTERVALS starts it.
+SEQUENCE_FROM = 200
+SEQUENCE_INTERVALS = 50
 #: ``control`` argument -> arc kind of interior arcs.
 
 
@@ -281,12 +284,25 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     if pr.T is not None:
         _check_final_time(pr, int(intervals), degree)
     guess = _simulated_guess(pr)
-    arcs, durs = _phase_split(pr, guess, int(intervals), CONTROL_KINDS[control])
+    kind = CONTROL_KINDS[control]
+    arcs, durs = _phase_split(pr, guess, int(intervals), kind)
     fracs = _uniform(arcs)
+    iterations, solve_s, history = 0, 0.0, []
+    if intervals >= SEQUENCE_FROM:
+        # grid sequencing: a coarse uniform solve starts the fine one (IPOPT's iterations
+        # then stay nearly flat in the mesh size)
+        arcs_c, durs_c = _phase_split(pr, guess, SEQUENCE_INTERVALS, kind)
+        tr_c, sol_c = _solve(pr, arcs_c, _uniform(arcs_c), guess, durs_c, degree)
+        iterations, solve_s = sol_c.iterations, sol_c.solve_s
+        history.append(dict(stage="coarse", intervals=sum(a.intervals for a in arcs_c),
+                            objective=sol_c.objective, status=sol_c.status,
+                            iterations=sol_c.iterations))
+        if sol_c.success and len(arcs_c) == len(arcs):
+            guess, durs = _solution_guess(sol_c, tr_c.tau), [a.duration for a in sol_c.arcs]
     tr, sol = _solve(pr, arcs, fracs, guess, durs, degree)
-    iterations, solve_s = sol.iterations, sol.solve_s
-    history = [dict(stage="uniform", intervals=sum(a.intervals for a in arcs),
-                    objective=sol.objective, status=sol.status, iterations=sol.iterations)]
+    iterations, solve_s = iterations + sol.iterations, solve_s + sol.solve_s
+    history.append(dict(stage="uniform", intervals=sum(a.intervals for a in arcs),
+                        objective=sol.objective, status=sol.status, iterations=sol.iterations))
     if not sol.success:
         _explain_failure(pr, sol, intervals, degree)
     best = (tr, sol, fracs)
