@@ -3,19 +3,22 @@
 Case 1, ``time`` and ``effort`` (T = 8 s), Mmax = 80, 100 Radau IIA intervals of degree 3,
 piecewise-constant torque, S algebraic, S/ms >= 0 -- the same NLP written three ways:
 
-- winchocp: :mod:`winchocp.collocation` (cached, parameters and bounds as NLP inputs), the
-  uniform first solve (``refine=False``) and the full :func:`~winchocp.optimize.optimize`
-  (structure detection, switching times, refinement, IDAS verification);
+- winchocp: the uniform NLP of :mod:`winchocp.collocation` (cached, parameters and bounds
+  as NLP inputs; first answer = ``optimize(refine=False)``) and the full
+  :func:`~winchocp.optimize.optimize` (structure detection, switching times, refinement,
+  IDAS verification), for ``effort`` also with ``control="linear"``;
 - rockit 0.6.7 ``DirectCollocation(N=100, degree=3, scheme="radau")`` (optional dependency
   ``rockit-meco``; the initial guess is given as expressions of ``ocp.t``);
 - CasADi ``Opti`` with the collocation equations written by hand.
 
 All three take the DAE functions from ``winchocp.models`` (the same equations).  Reported:
 time to the first answer (build + solve), re-solve time after a parameter change (Mmax 80 ->
-78; Opti and winchocp start from their previous solution, rockit as its solve() does),
-and the optimum each reaches against the independent reference (the analytic two-arc
-optimum; Pontryagin's conditions of the linear-quadratic effort problem).  Then the solve
-time of the uniform winchocp NLP from 50 to 800 intervals.
+78, always started from the Mmax = 80 solution: Opti from its primal values, the winchocp
+NLP from its primal-dual solution, optimize() from its cached NLPs' last solutions after a
+call with Mmax = 80; rockit as its solve() does), and the optimum each reaches against the
+independent reference (the analytic two-arc optimum; Pontryagin's conditions of the
+linear-quadratic effort problem), also after the re-solve.  Then what
+``optimize(intervals=n, refine=False)`` costs from 50 to 800 intervals.
 
 Run: ``python benchmarks/bench_optimize.py [--quick]``.  Writes
 ``benchmarks/results/bench_optimize.json`` next to this file.
@@ -212,45 +215,56 @@ def run_opti(objective: str, changed: float):
 
 
 # -- winchocp ------------------------------------------------------------------------------------
+def _timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return time.perf_counter() - t0, out
+
+
 def run_winchocp(objective: str, changed: float):
+    """Rows of winchocp: the uniform NLP (as Opti: one solve, then a re-solve from the
+    previous solution) and the full optimize() method; each re-solve is optimize() (or the
+    NLP) for Mmax = ``changed`` started from the Mmax = 80 solution, like Opti's."""
     from winchocp.optimize import _setup
 
-    collocation.clear_cache()
     params = {} if objective == "time" else {"T": T_EFFORT}
-    t0 = time.perf_counter()
-    res = optimize("ex1", objective, params=params, intervals=N, degree=DEGREE, refine=False,
-                   verify_result=False)
-    first = time.perf_counter() - t0
-    # re-solve the cached NLP with a changed number, from the previous solution
+    rows = []
+    # the uniform NLP, first answer through optimize(refine=False) from an empty cache
+    collocation.clear_cache()
+    first, res = _timed(lambda: optimize("ex1", objective, params=params, intervals=N,
+                                         degree=DEGREE, refine=False, verify_result=False))
     arcs = [collocation.Arc(0, N, "free")]
     tr = collocation.transcription("ex1", MODEL.option_key({}), objective, arcs, DEGREE)
-    new = {"Mmax": changed}
-    pr = _setup("ex1", objective, {**params, **new}, None)
     fr = [np.full(N, 1.0 / N)]
-    prob = pr.prob()
+    prob = _setup("ex1", objective, {**params, "Mmax": changed}, None).prob()
     base = _setup("ex1", objective, params, None).prob()
     sol0 = tr.solve(base, fr, tr.initial(_grid_guess(res), [res.T], fr, base))
     times = []
     for _ in range(REPEAT):
-        t0 = time.perf_counter()
-        sol = tr.solve(prob, fr, sol0.w, warm=sol0)     # primal-dual warm start
-        times.append(time.perf_counter() - t0)
-    resolve = float(np.median(times))
-    # the full method: structure, switching times, refinement and IDAS verification
-    collocation.clear_cache()
-    t0 = time.perf_counter()
-    full = optimize("ex1", objective, params=params, intervals=N, degree=DEGREE)
-    full_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    optimize("ex1", objective, params=params, intervals=N, degree=DEGREE)
-    full_again = time.perf_counter() - t0
-    lin = None
+        t, sol = _timed(lambda: tr.solve(prob, fr, sol0.w, warm=sol0))   # primal-dual restart
+        times.append(t)
+    rows.append(("winchocp (uniform)", first, float(np.median(times)), res.objective_value,
+                 sol.objective, "first: optimize(refine=False); re-solve: the cached NLP, "
+                 "median of %d, primal-dual warm start" % REPEAT))
+    variants = [("winchocp optimize()", {})]
     if objective == "effort":
-        t0 = time.perf_counter()
-        lin_res = optimize("ex1", objective, params=params, intervals=N, degree=DEGREE,
-                           control="linear")
-        lin = (time.perf_counter() - t0, lin_res)
-    return first, resolve, res.objective_value, sol.objective, full, full_s, full_again, lin
+        variants.append(("winchocp ... linear M", {"control": "linear"}))
+    for name, kw in variants:
+        collocation.clear_cache()
+        t_first, full = _timed(lambda: optimize("ex1", objective, params=params, intervals=N,
+                                                degree=DEGREE, **kw))
+        times = []
+        for _ in range(REPEAT):
+            optimize("ex1", objective, params=params, intervals=N, degree=DEGREE, **kw)
+            t, again = _timed(lambda: optimize("ex1", objective, params={**params, "Mmax": changed},
+                                               intervals=N, degree=DEGREE, **kw))
+            times.append(t)
+        rows.append((name, t_first, float(np.median(times)), full.objective_value,
+                     again.objective_value, "full method (structure, refinement, IDAS "
+                     "verification); re-solve: optimize() again with Mmax %g after one with "
+                     "Mmax 80 (cached NLPs restart from it), median of %d" % (changed, REPEAT),
+                     full))
+    return rows
 
 
 def _grid_guess(res):
@@ -261,27 +275,21 @@ def _grid_guess(res):
 
 
 def scaling(sizes):
-    """Uniform piecewise-constant NLP of case 1 ``time`` expanded to SX: build, solve from
-    the simulated guess, and re-solve (Mmax 78) from that optimum, for each mesh size.
-    (optimize() itself keeps meshes above EXPAND_LIMIT intervals as mapped MX graphs, which
-    build in constant time but evaluate about twice as slowly.)"""
-    from winchocp.optimize import _setup, _simulated_guess
-
-    pr = _setup("ex1", "time", {}, None)
-    pr78 = _setup("ex1", "time", {"Mmax": 78.0}, None)
-    g = _simulated_guess(pr)
+    """What optimize('ex1', 'time', intervals=n, refine=False) does for each mesh size from
+    an empty cache (uniform piecewise-constant mesh; from 200 intervals on started by a
+    50-interval solve; meshes above EXPAND_LIMIT stay mapped MX): wall time (build + solve),
+    IPOPT time and iterations (all solves), and the re-solve with Mmax 78 after one with 80."""
     rows = []
     for n in sizes:
         collocation.clear_cache()
-        arcs = [collocation.Arc(0, n, "free")]
-        tr = collocation.Transcription("ex1", pr.option_key, "time", arcs, DEGREE, expand=True)
-        fr = [np.full(n, 1.0 / n)]
-        prob = pr.prob()
-        sol = tr.solve(prob, fr, tr.initial(g, [g.t[-1]], fr, prob))
-        sol2 = tr.solve(pr78.prob(), fr, sol.w)
-        rows.append(dict(intervals=n, build_s=tr.build_s, expanded=tr.expanded,
-                         solve_s=sol.solve_s, iterations=sol.iterations, T=sol.T,
-                         resolve_s=sol2.solve_s, resolve_iterations=sol2.iterations))
+        kw = dict(intervals=n, refine=False, verify_result=False)
+        wall, res = _timed(lambda: optimize("ex1", "time", **kw))
+        wall2, res2 = _timed(lambda: optimize("ex1", "time", params={"Mmax": 78.0}, **kw))
+        rows.append(dict(intervals=n, expanded=n <= collocation.EXPAND_LIMIT, wall_s=wall,
+                         solve_s=res.ipopt_s, iterations=res.iterations,
+                         fine_iterations=res.history[-1]["iterations"], T=res.T,
+                         resolve_wall_s=wall2, resolve_s=res2.ipopt_s,
+                         resolve_iterations=res2.iterations))
     return rows
 
 
@@ -300,50 +308,53 @@ def main(argv=None) -> int:
         have_rockit = False
     print(f"case ex1, {N} Radau intervals of degree {DEGREE}, piecewise-constant torque; "
           f"references: T* = {refs['time'][0]:.12g} s, J*(T=8) = {refs['effort'][0]:.12g}")
-    hdr = f"{'objective':8} {'tool':22} {'first s':>8} {'re-solve s':>10} {'optimum':>16} {'rel. error':>10}"
+    hdr = (f"{'objective':8} {'tool':22} {'first s':>8} {'re-solve s':>10} {'optimum':>16} "
+           f"{'rel. error':>10} {'re-solve err':>10}")
     print(hdr)
     print("-" * len(hdr))
     for objective in ("time", "effort"):
-        ref = refs[objective][0]
-        w = run_winchocp(objective, changed[objective])
-        first, resolve, val, val2, full, full_s, full_again, lin = w
-        rows = [("winchocp (uniform)", first, resolve, val)]
-        rows.append(("winchocp optimize()", full_s, full_again, full.objective_value))
-        if lin is not None:
-            rows.append(("winchocp ... linear M", lin[0], math.nan, lin[1].objective_value))
-        rows.append(("CasADi Opti", *run_opti(objective, changed[objective])[:3]))
+        ref, ref2 = refs[objective]
+        rows = run_winchocp(objective, changed[objective])
+        opti = run_opti(objective, changed[objective])
+        rows.append(("CasADi Opti", opti[0], opti[1], opti[2], opti[3], "re-solve: median of "
+                     "%d from the Mmax 80 primal solution" % REPEAT))
         if have_rockit:
             rk = run_rockit(objective, changed[objective])
-            rows.append(("rockit DirectColloc.", rk[0], rk[1], rk[2]))
-        for name, a, b, v in rows:
-            err = abs(v - ref) / ref
-            print(f"{objective:8} {name:22} {a:8.3f} {b:10.3f} {v:16.12g} {err:10.2e}")
+            rows.append(("rockit DirectColloc.", rk[0], rk[1], rk[2], rk[3],
+                         "re-solve: median of %d, rockit's solve() after set_value" % REPEAT))
+        for name, a, b, v, v2, note, *rest in rows:
+            err, err2 = abs(v - ref) / ref, abs(v2 - ref2) / ref2
+            print(f"{objective:8} {name:22} {a:8.3f} {b:10.3f} {v:16.12g} {err:10.2e} {err2:10.2e}")
             out["runs"].append(dict(objective=objective, tool=name, first_s=a, resolve_s=b,
-                                    optimum=v, rel_error=err))
-        out["runs"][-len(rows) + 1]["note"] = ("full method; re-solve column = the same call "
-                                               "again (cached NLPs)")
-        out["runs"][-len(rows)]["note"] = "re-solve: median of %d, primal-dual warm start" % REPEAT
-        if objective == "time":
-            print(f"{'':8} winchocp optimize(): switching time {full.switching_times}, "
-                  f"verification {full.verification.to_dict()}")
+                                    optimum=v, rel_error=err, resolve_optimum=v2,
+                                    resolve_rel_error=err2, note=note))
+            if name == "winchocp optimize()" and objective == "time":
+                full = rest[0]
+                print(f"{'':8} winchocp optimize(): switching time {full.switching_times}, "
+                      f"verification {full.verification.to_dict()}")
     sizes = [50, 100, 200, 400] + ([] if args.quick else [800])
-    print("\nuniform winchocp NLP (time), solve time against mesh size:")
-    print(f"{'intervals':>9} {'SX':>3} {'build s':>8} {'solve s':>8} {'iters':>6} {'ms/iter':>8} "
+    print("\noptimize('ex1', 'time', intervals=n, refine=False) against the mesh size:")
+    print(f"{'intervals':>9} {'SX':>3} {'wall s':>8} {'IPOPT s':>8} {'iters':>6} {'fine':>5} "
           f"{'re-solve s':>10} {'iters':>6} {'us/iter/interval':>17}")
     sc = scaling(sizes)
     for row in sc:
         per = row["solve_s"] / row["iterations"]
-        print(f"{row['intervals']:9d} {'yes' if row['expanded'] else 'no':>3} {row['build_s']:8.3f} "
-              f"{row['solve_s']:8.3f} {row['iterations']:6d} {1000 * per:8.2f} "
-              f"{row['resolve_s']:10.3f} {row['resolve_iterations']:6d} {1e6 * per / row['intervals']:17.1f}")
+        print(f"{row['intervals']:9d} {'yes' if row['expanded'] else 'no':>3} {row['wall_s']:8.3f} "
+              f"{row['solve_s']:8.3f} {row['iterations']:6d} {row['fine_iterations']:5d} "
+              f"{row['resolve_wall_s']:10.3f} {row['resolve_iterations']:6d} "
+              f"{1e6 * per / row['intervals']:17.1f}")
     out["scaling"] = sc
     n0, n1 = sc[0], sc[-1]
-    growth = (n1["solve_s"] / n0["solve_s"]) / (n1["intervals"] / n0["intervals"])
-    growth_it = ((n1["solve_s"] / n1["iterations"]) / (n0["solve_s"] / n0["iterations"])) / (
-        n1["intervals"] / n0["intervals"])
-    print(f"growth {n0['intervals']} -> {n1['intervals']} intervals relative to linear: solve time "
-          f"{growth:.2f}, time per IPOPT iteration {growth_it:.2f}")
-    out["growth_relative_to_linear"] = {"solve": growth, "per_iteration": growth_it}
+    ratio = n1["intervals"] / n0["intervals"]
+    growth = {"solve": (n1["solve_s"] / n0["solve_s"]) / ratio,
+              "wall": (n1["wall_s"] / n0["wall_s"]) / ratio,
+              "per_iteration": ((n1["solve_s"] / n1["iterations"])
+                                / (n0["solve_s"] / n0["iterations"])) / ratio,
+              "iterations": n1["iterations"] / n0["iterations"]}
+    print(f"growth {n0['intervals']} -> {n1['intervals']} intervals relative to linear: IPOPT "
+          f"time {growth['solve']:.2f}, wall time {growth['wall']:.2f}, time per IPOPT "
+          f"iteration {growth['per_iteration']:.2f}; iterations x{growth['iterations']:.2f}")
+    out["growth_relative_to_linear"] = growth
     res_dir = Path(__file__).resolve().parent / "results"
     res_dir.mkdir(exist_ok=True)
     (res_dir / "bench_optimize.json").write_text(json.dumps(out, indent=2, default=float) + "\n")

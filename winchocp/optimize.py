@@ -288,9 +288,10 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     arcs, durs = _phase_split(pr, guess, int(intervals), kind)
     fracs = _uniform(arcs)
     iterations, solve_s, history = 0, 0.0, []
-    if intervals >= SEQUENCE_FROM:
+    fine = transcription(pr.case, pr.option_key, pr.objective, arcs, degree, pr.dM_max is not None)
+    if intervals >= SEQUENCE_FROM and fine.restart_point(pr.prob()) is None:
         # grid sequencing: a coarse uniform solve starts the fine one (IPOPT's iterations
-        # then stay nearly flat in the mesh size)
+        # then stay nearly flat in the mesh size); not needed where the fine NLP restarts
         arcs_c, durs_c = _phase_split(pr, guess, SEQUENCE_INTERVALS, kind)
         tr_c, sol_c = _solve(pr, arcs_c, _uniform(arcs_c), guess, durs_c, degree)
         iterations, solve_s = sol_c.iterations, sol_c.solve_s
