@@ -27,6 +27,11 @@ Method (see :mod:`winchocp.collocation` for the transcription):
 4. the arc meshes are doubled until the objective error estimate is below ``tol`` and the
    re-simulation passes ``state_tol`` and ``path_tol``.
 
+Every NLP is built once per structure and cached (:func:`winchocp.collocation.transcription`);
+a cached NLP last solved for numbers within 10 % restarts IPOPT from that primal-dual
+solution (a re-solve after a parameter change), and a first mesh of 200 or more intervals is
+started from a 50-interval solve.
+
 For case 1 ``time`` the structure is full torque, then the S = 0 arc (the hanging rope falls
 freely); with 10 intervals per arc T is right to ~1e-9 relative.
 
