@@ -27,6 +27,11 @@ Method (see :mod:`winchocp.collocation` for the transcription):
 4. the arc meshes are doubled until the objective error estimate is below ``tol`` and the
    re-simulation passes ``state_tol`` and ``path_tol``.
 
+Every NLP is built once per structure and cached (:func:`winchocp.collocation.transcription`);
+a cached NLP last solved for numbers within 10 % restarts IPOPT from that primal-dual
+solution (a re-solve after a parameter change), and a first mesh of 200 or more intervals is
+started from a 50-interval solve.
+
 For case 1 ``time`` the structure is full torque, then the S = 0 arc (the hanging rope falls
 freely); with 10 intervals per arc T is right to ~1e-9 relative.
 
@@ -71,6 +76,9 @@ STATE_TOL = 1e-7
 PATH_TOL = 1e-7
 MAX_REFINEMENTS = 5
 MAX_INTERVALS = 1600
+#: From this many first-mesh intervals on, a uniform solve on SEQUENCE_INTERVALS starts it.
+SEQUENCE_FROM = 200
+SEQUENCE_INTERVALS = 50
 #: ``control`` argument -> arc kind of interior arcs.
 
 
@@ -168,9 +176,11 @@ def _solve(pr: Problem, arcs, fracs, guess: Callable, durations, degree, warm: S
     if pr.objective == "peak":
         prob["peak_guess"] = (warm.peak if warm is not None and warm.peak is not None
                               else float(np.max(np.abs(guess(np.linspace(0, sum(durations), 50))[3]))))
-    w0 = tr.initial(guess, durations, fracs, prob)
     t0 = time.perf_counter()
-    sol = tr.solve(prob, fracs, w0)
+    start = tr.restart_point(prob)
+    sol = tr.solve(prob, fracs, start.w, warm=start) if start is not None else None
+    if sol is None or not sol.success:   # no close previous solution: start from the guess
+        sol = tr.solve(prob, fracs, tr.initial(guess, durations, fracs, prob))
     sol.solve_s = time.perf_counter() - t0
     return tr, sol
 
@@ -279,12 +289,26 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     if pr.T is not None:
         _check_final_time(pr, int(intervals), degree)
     guess = _simulated_guess(pr)
-    arcs, durs = _phase_split(pr, guess, int(intervals), CONTROL_KINDS[control])
+    kind = CONTROL_KINDS[control]
+    arcs, durs = _phase_split(pr, guess, int(intervals), kind)
     fracs = _uniform(arcs)
+    iterations, solve_s, history = 0, 0.0, []
+    fine = transcription(pr.case, pr.option_key, pr.objective, arcs, degree, pr.dM_max is not None)
+    if intervals >= SEQUENCE_FROM and fine.restart_point(pr.prob()) is None:
+        # grid sequencing: a coarse uniform solve starts the fine one (IPOPT's iterations
+        # then stay nearly flat in the mesh size); not needed where the fine NLP restarts
+        arcs_c, durs_c = _phase_split(pr, guess, SEQUENCE_INTERVALS, kind)
+        tr_c, sol_c = _solve(pr, arcs_c, _uniform(arcs_c), guess, durs_c, degree)
+        iterations, solve_s = sol_c.iterations, sol_c.solve_s
+        history.append(dict(stage="coarse", intervals=sum(a.intervals for a in arcs_c),
+                            objective=sol_c.objective, status=sol_c.status,
+                            iterations=sol_c.iterations))
+        if sol_c.success and len(arcs_c) == len(arcs):
+            guess, durs = _solution_guess(sol_c, tr_c.tau), [a.duration for a in sol_c.arcs]
     tr, sol = _solve(pr, arcs, fracs, guess, durs, degree)
-    iterations, solve_s = sol.iterations, sol.solve_s
-    history = [dict(stage="uniform", intervals=sum(a.intervals for a in arcs),
-                    objective=sol.objective, status=sol.status, iterations=sol.iterations)]
+    iterations, solve_s = iterations + sol.iterations, solve_s + sol.solve_s
+    history.append(dict(stage="uniform", intervals=sum(a.intervals for a in arcs),
+                        objective=sol.objective, status=sol.status, iterations=sol.iterations))
     if not sol.success:
         _explain_failure(pr, sol, intervals, degree)
     best = (tr, sol, fracs)
