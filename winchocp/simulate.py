@@ -44,7 +44,7 @@ class _Run:
     just_fired: set = field(default_factory=set)
     status: str | None = None
     message: str = ""
-    pieces: list = field(default_factory=list)  # (t, X, W, P) arrays
+    pieces: list = field(default_factory=list)  # (t, X, W, p, Z) of stored output points
     events: list = field(default_factory=list)
     stats: dict = field(default_factory=lambda: dict(integrator_calls=0, steps=0, rhs_evals=0, jac_evals=0))
 
@@ -64,12 +64,12 @@ class _Run:
         self.target = end
         return end - self.t
 
-    def keep(self, t, X, W, p, Z=np.nan) -> None:
-        """Store output points; ``Z`` is the integrator's own S (NaN where it has none)."""
+    def keep(self, t, X, W, p, Z=None) -> None:
+        """Store output points with the parameter vector ``p`` they were integrated with;
+        ``Z`` is the integrator's own S at them (None where it has none)."""
         t = np.atleast_1d(t)
-        self.pieces.append((t, np.reshape(X, (2, -1)), np.atleast_1d(W),
-                            np.repeat(np.reshape(p, (-1, 1)), t.size, axis=1),
-                            np.broadcast_to(np.asarray(Z, float), t.shape)))
+        self.pieces.append((t, np.reshape(X, (2, -1)), np.atleast_1d(W), p,
+                            None if Z is None else np.broadcast_to(Z, t.shape)))
 
 
 def _check_setting(name: str, value: Any, low: float, high: float) -> float:
@@ -346,9 +346,13 @@ def _assemble(model, dae: DAE, runs: list[_Run], method, rtol, atol) -> list[Tra
     codes do at output times (IDAS's interpolated S is consistent only to about rtol |S|;
     how far it was is kept in ``stats.interpolated_alg_residual``).
     """
-    parts = [[np.concatenate([pc[k] for pc in r.pieces], axis=-1) for k in range(5)] for r in runs]
-    sizes = [p[0].size for p in parts]
-    t, X, W, P, own = (np.concatenate([p[k] for p in parts], axis=-1) for k in range(5))
+    pieces = [pc for r in runs for pc in r.pieces]
+    sizes = [sum(pc[0].size for pc in r.pieces) for r in runs]
+    t = np.concatenate([pc[0] for pc in pieces])
+    X = np.concatenate([pc[1] for pc in pieces], axis=1)
+    W = np.concatenate([pc[2] for pc in pieces])
+    P = np.repeat(np.column_stack([pc[3] for pc in pieces]), [pc[0].size for pc in pieces], axis=1)
+    own = np.concatenate([np.full(pc[0].size, np.nan) if pc[4] is None else pc[4] for pc in pieces])
     out = pointwise(dae.assembly_function, t, X, P)
     own_alg = np.zeros(t.size)
     if method == "idas":

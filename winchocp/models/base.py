@@ -310,9 +310,12 @@ class DAE:
 
     # -- numeric helpers (CasADi Functions, built once) -----------------------------------
     def _fun(self, name: str, expr, explicit: bool = False) -> ca.Function:
-        """Function (t, x, z, p) -> expr; with ``explicit`` S is replaced by its elimination."""
+        """Function (t, x, z, p) -> expr; with ``explicit`` S is replaced by its elimination.
+        Common subexpressions are merged first (the event function of case 4: 302 -> 170
+        instructions), since these functions are evaluated on every output point."""
         if explicit:
             expr = ca.substitute(expr, self.S, self.S_explicit)
+        expr = ca.cse(expr)
         return ca.Function(name, [self.t, self.x, self.z, self.p], [expr], ["t", "x", "z", "p"], [name])
 
     @cached_property
