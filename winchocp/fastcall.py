@@ -20,7 +20,7 @@ class Buffered:
     """A dense CasADi Function called through its buffer API.
 
     ``Buffered(f)(*inputs)``: each input is an array of the input's shape (or broadcastable
-    to it); returns the outputs as 2-D numpy arrays (copies).  A failed evaluation raises
+    to it, or a flat vector for a vector input); returns the outputs as 2-D numpy arrays (copies).  A failed evaluation raises
     RuntimeError, as a normal call does.  One buffer per thread (the buffer is the memory).
     """
 
@@ -40,6 +40,8 @@ class Buffered:
 
     def __call__(self, *inputs) -> list[np.ndarray]:
         for a, value in zip(self.args, inputs):
+            if np.ndim(value) == 1 and a.ndim == 2 and 1 in a.shape:  # a vector for a column or row
+                value = np.reshape(value, a.T.shape)
             a.T[...] = value
         self.trigger()
         if self.buffer.ret():  # a Map over threads reports a failed column here, not by raising

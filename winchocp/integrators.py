@@ -71,14 +71,16 @@ def integrator(dae: DAE, method: str, rtol: float, atol: float, n: int) -> ca.Fu
 
 
 def mapped(f: ca.Function, batch: int) -> ca.Function:
-    """``f`` mapped over ``batch`` columns on two threads (cached)."""
+    """``f`` mapped over ``batch`` columns (cached).  Serial: CasADi's "thread" map was
+    measured no faster here (277 against 301 us per run of case 1, 1,000 runs) and far
+    slower on a few columns (196 against 59 us for 2 event locations)."""
     if batch == 1:
         return f
     key = (id(f), batch)
     if key not in _MAP_CACHE:
         if len(_MAP_CACHE) >= _MAP_CACHE_SIZE:  # batch sizes vary run to run: keep the newest
             _MAP_CACHE.pop(next(iter(_MAP_CACHE)))
-        _MAP_CACHE[key] = f.map(batch, "thread", 2)
+        _MAP_CACHE[key] = f.map(batch, "serial")
     return _MAP_CACHE[key]
 
 

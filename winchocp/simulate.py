@@ -17,6 +17,7 @@ import numpy as np
 
 from .errors import IntegrationError, ParameterError
 from .events import crossings, locate
+from .fastcall import buffered
 from .integrators import METHODS, integrator, pointwise, run_batch
 from .models import DAE, get_model
 from .results.trajectory import EventRecord, SolverStats, Trajectory
@@ -128,8 +129,8 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
                   n_points: int = 400) -> list[Trajectory]:
     """Simulate many parameter sets of one case at once; failures are returned as data.
 
-    Runs that share an option set advance in lockstep, one mapped integrator call (two
-    threads) per stretch.  Returns one :class:`Trajectory` per entry of ``param_sets``.
+    Runs that share an option set advance in lockstep, one mapped integrator call per
+    stretch.  Returns one :class:`Trajectory` per entry of ``param_sets``.
     """
     model = get_model(case)
     if method not in METHODS:
@@ -151,7 +152,7 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
         dae = model.dae(options)
         x0 = np.array([values["x0"], values["v0"]])
         breaks, torques = schedule or (np.array([0.0, t_end]), np.array([values["M"]]))
-        upward = lambda: float(dae.acceleration_function(0.0, x0, 0.0, model.p_vector(values, 1)))  # noqa: E731
+        upward = lambda: float(buffered(dae.acceleration_function)(0.0, x0, 0.0, model.p_vector(values, 1))[0][0, 0])  # noqa: E731
         mode = dae.initial_mode(values, x0[0], x0[1], upward)
         run = _Run(values, options, breaks, torques, t_end, x0, mode)
         run.keep(0.0, x0, 0.0, run.p(model))

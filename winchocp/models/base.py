@@ -21,6 +21,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ParameterError, unknown_name
+from ..fastcall import buffered
 
 #: Names of the built-in outputs every model provides (see :class:`DAE.outputs`).
 STANDARD_OUTPUTS = ("omega", "r", "ms", "mb", "a", "S", "taut", "power")
@@ -382,7 +383,7 @@ class DAE:
         starts upwards; a callable, evaluated only when needed)."""
         if self.guard_function is None:
             return 0
-        guard = float(self.guard_function(0.0, [x0, v0], 0.0, self.model.p_vector(values, 0)))
+        guard = float(buffered(self.guard_function)(0.0, [x0, v0], 0.0, self.model.p_vector(values, 0))[0][0, 0])
         if guard != 0.0:
             return int(guard > 0)
         if v0 != 0.0:
