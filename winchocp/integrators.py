@@ -95,15 +95,17 @@ def consistent_tension(dae: DAE, t, X, P) -> np.ndarray:
     return pointwise(dae.tension_function, t, X, P).reshape(1, -1)
 
 
-def run_batch(f: ca.Function, dae: DAE, method: str, x0, p, stats: list | None = None):
+def run_batch(f: ca.Function, dae: DAE, method: str, x0, p, stats: list | None = None,
+              count_steps: bool = True):
     """Integrate B stretches in one mapped call.
 
     ``x0`` is (2, B), ``p`` (P + 2, B).  Returns ``X`` (B, 2, n), ``Z`` (B, n; the
     integrator's own S, NaN for CVODES), ``W`` (B, n; the work since the start of the
     stretch) and a list with the exception of every stretch that failed (None where it
     succeeded).  A failure of the mapped call is narrowed down by integrating the stretches
-    one by one.  ``stats`` (one dict per stretch) receives integrator counters where they
-    are available.
+    one by one.  ``stats`` (one dict per stretch) counts the calls and, with
+    ``count_steps``, receives SUNDIALS' step and evaluation counters of a single stretch
+    (reading them costs ~30 us, a tenth of a short integration).
     """
     batch = x0.shape[1]
     n = f.size2_out(0)
@@ -111,7 +113,7 @@ def run_batch(f: ca.Function, dae: DAE, method: str, x0, p, stats: list | None =
     errors: list = [None] * batch
     try:
         XW, Z = _call(f, batch, np.vstack([x0, np.zeros((1, batch))]), z0, p, method)
-        if batch == 1 and stats is not None:
+        if batch == 1 and stats is not None and count_steps:
             st = buffered(f).stats()
             for key, name in (("steps", "nsteps"), ("rhs_evals", "nfevals"), ("jac_evals", "nlinsetups")):
                 stats[0][key] += int(st.get(name, 0))
@@ -124,7 +126,7 @@ def run_batch(f: ca.Function, dae: DAE, method: str, x0, p, stats: list | None =
             for k in range(batch):
                 sl = slice(k * n, (k + 1) * n)
                 xk, zk, wk, ek = run_batch(f, dae, method, x0[:, k:k + 1], p[:, k:k + 1],
-                                           None if stats is None else stats[k:k + 1])
+                                           None if stats is None else stats[k:k + 1], count_steps)
                 XW[:2, sl], XW[2, sl], Z[:, sl], errors[k] = xk[0], wk[0], zk[0], ek[0]
     if stats is not None:
         for s in stats:

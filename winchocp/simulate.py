@@ -282,7 +282,8 @@ def _locate(dae, method, f_step, act, requests, T, XX, QQ, P, G, D, directions):
 
     def evaluate(idx, t):
         pp = np.vstack([p_lo[:, idx], t_lo[idx], t - t_lo[idx]])
-        X1, _, Q1, errors = run_batch(f_step, dae, method, x_lo[:, idx], pp, [act[k].stats for k in ri[idx]])
+        X1, _, Q1, errors = run_batch(f_step, dae, method, x_lo[:, idx], pp, [act[k].stats for k in ri[idx]],
+                                      count_steps=False)
         g, dg, xd, xdd, pw = _guards(dae, t, X1[:, :, 0].T, p_lo[:, idx])
         cols = np.arange(idx.size)
         h = d[idx] * g[ei[idx], cols]

@@ -25,10 +25,15 @@ class EventRecord(ResultMixin):
 
 @dataclass(frozen=True)
 class SolverStats(ResultMixin):
-    """Integrator work spent on one run (summed over every integrator call)."""
+    """Integrator work spent on one run.
+
+    ``integrator_calls`` counts every call; ``steps``, ``rhs_evals`` and ``jac_evals``
+    (SUNDIALS' counters) are summed over the output-grid integrations of a single run (the
+    short event-location integrations add a few per cent and are not read; a batch of runs
+    in one mapped call reports none)."""
 
     integrator_calls: int = 0
-    steps: int = 0  #: counted for single runs; a mapped batch call reports none
+    steps: int = 0
     rhs_evals: int = 0
     jac_evals: int = 0
     #: largest |alg| (N) of the integrator's own interpolated S, before S is recomputed
