@@ -277,19 +277,45 @@ def _grid_guess(res):
 def scaling(sizes):
     """What optimize('ex1', 'time', intervals=n, refine=False) does for each mesh size from
     an empty cache (uniform piecewise-constant mesh; from 200 intervals on started by a
-    50-interval solve; meshes above EXPAND_LIMIT stay mapped MX): wall time (build + solve),
-    IPOPT time and iterations (all solves), and the re-solve with Mmax 78 after one with 80."""
+    50-interval solve): wall time (build + solve), NLP build time of the fine mesh, IPOPT
+    time and iterations (all solves), and the re-solve with Mmax 78 after one with 80."""
     rows = []
     for n in sizes:
         collocation.clear_cache()
         kw = dict(intervals=n, refine=False, verify_result=False)
         wall, res = _timed(lambda: optimize("ex1", "time", **kw))
+        build = max(tr.build_s for tr in collocation._CACHE.values())
         wall2, res2 = _timed(lambda: optimize("ex1", "time", params={"Mmax": 78.0}, **kw))
-        rows.append(dict(intervals=n, expanded=n <= collocation.EXPAND_LIMIT, wall_s=wall,
+        rows.append(dict(intervals=n, wall_s=wall, build_s=build,
                          solve_s=res.ipopt_s, iterations=res.iterations,
                          fine_iterations=res.history[-1]["iterations"], T=res.T,
                          resolve_wall_s=wall2, resolve_s=res2.ipopt_s,
                          resolve_iterations=res2.iterations))
+    return rows
+
+
+def derivative_paths(sizes):
+    """One uniform 'time' NLP per mesh size and derivative path of
+    :class:`~winchocp.collocation.Transcription` (``assembled``: mapped SX derivatives of one
+    interval, the default; ``sx``: the NLP expanded to SX; ``mx``: CasADi's AD of the mapped
+    MX graph), solved from the simulated guess: build time, IPOPT time per iteration."""
+    from winchocp.optimize import _phase_split, _setup, _simulated_guess, _uniform
+
+    pr = _setup("ex1", "time", None, None)
+    guess = _simulated_guess(pr)
+    rows = []
+    for n in sizes:
+        arcs, durs = _phase_split(pr, guess, n, "free")
+        fr = _uniform(arcs)
+        row = dict(intervals=n)
+        for der in ("assembled", "sx", "mx"):
+            build, tr = _timed(lambda: collocation.Transcription("ex1", pr.option_key, "time", arcs,
+                                                                 DEGREE, derivatives=der))
+            prob = pr.prob()
+            sol = tr.solve(prob, fr, tr.initial(guess, durs, fr, prob))
+            row[der] = dict(build_s=build, solve_s=sol.solve_s, iterations=sol.iterations,
+                            per_iteration_s=sol.solve_s / max(sol.iterations, 1))
+        rows.append(row)
     return rows
 
 
@@ -334,12 +360,12 @@ def main(argv=None) -> int:
                       f"verification {full.verification.to_dict()}")
     sizes = [50, 100, 200, 400] + ([] if args.quick else [800])
     print("\noptimize('ex1', 'time', intervals=n, refine=False) against the mesh size:")
-    print(f"{'intervals':>9} {'SX':>3} {'wall s':>8} {'IPOPT s':>8} {'iters':>6} {'fine':>5} "
+    print(f"{'intervals':>9} {'wall s':>8} {'build s':>8} {'IPOPT s':>8} {'iters':>6} {'fine':>5} "
           f"{'re-solve s':>10} {'iters':>6} {'us/iter/interval':>17}")
     sc = scaling(sizes)
     for row in sc:
         per = row["solve_s"] / row["iterations"]
-        print(f"{row['intervals']:9d} {'yes' if row['expanded'] else 'no':>3} {row['wall_s']:8.3f} "
+        print(f"{row['intervals']:9d} {row['wall_s']:8.3f} {row['build_s']:8.3f} "
               f"{row['solve_s']:8.3f} {row['iterations']:6d} {row['fine_iterations']:5d} "
               f"{row['resolve_wall_s']:10.3f} {row['resolve_iterations']:6d} "
               f"{1e6 * per / row['intervals']:17.1f}")
@@ -355,6 +381,16 @@ def main(argv=None) -> int:
           f"time {growth['solve']:.2f}, wall time {growth['wall']:.2f}, time per IPOPT "
           f"iteration {growth['per_iteration']:.2f}; iterations x{growth['iterations']:.2f}")
     out["growth_relative_to_linear"] = growth
+    print("\nderivative paths of the NLP, one uniform 'time' solve from the guess: build s, "
+          "IPOPT ms per iteration")
+    print(f"{'intervals':>9} " + " ".join(f"{d + ' build':>15} {d + ' ms/it':>15}"
+                                         for d in ("assembled", "sx", "mx")))
+    dp = derivative_paths(sizes)
+    for row in dp:
+        print(f"{row['intervals']:9d} " + " ".join(
+            f"{row[d]['build_s']:15.3f} {1e3 * row[d]['per_iteration_s']:15.2f}"
+            for d in ("assembled", "sx", "mx")))
+    out["derivative_paths"] = dp
     res_dir = Path(__file__).resolve().parent / "results"
     res_dir.mkdir(exist_ok=True)
     (res_dir / "bench_optimize.json").write_text(json.dumps(out, indent=2, default=float) + "\n")

@@ -25,8 +25,9 @@ become phases of their own whose durations -- the switching times -- are unknown
 (x = l - h), imposed at the junction of the two phases.
 
 The equations of one interval are a single SX function mapped over each arc's mesh inside
-an MX graph; meshes up to :data:`EXPAND_LIMIT` intervals are expanded to SX for IPOPT (fast
-evaluations), larger ones stay mapped (constant build time).  Interval end times are
+an MX graph, and so are its Jacobian and the Hessian of its Lagrangian, whose nonzeros are
+placed into the NLP's by constant sparse matrices (:mod:`winchocp.ocp_derivatives`): the
+build takes about the same time for any mesh and IPOPT evaluates SX code.  Interval end times are
 unknowns tied to the arc durations by linear constraints, so every nonlinear equation
 involves one interval only and the KKT matrix stays banded.  Everything that is a number of
 the problem -- physical parameters, ``Mmax``, the mesh distribution inside each arc,
@@ -45,10 +46,9 @@ import casadi as ca
 import numpy as np
 
 from .models import get_model
+from .ocp_derivatives import MappedCall, derivative_functions
 
 KINDS = ("free", "linear", "upper", "lower", "taut", "speed")
-#: Meshes up to this many intervals are expanded to SX before IPOPT sees them.
-EXPAND_LIMIT = 150
 OBJECTIVES = ("time", "effort", "peak")
 #: A cached NLP restarts from its last solution when no number of the problem changed by
 #: more than this (relative); otherwise from the initial guess.
@@ -336,13 +336,15 @@ class Transcription:
     """The collocation NLP for one case, option set, objective, arc structure and degree.
 
     Every interval's equations are one SX function (:func:`interval_function`), mapped over
-    the mesh of each arc inside an MX graph: building costs the same for any number of
-    intervals, and the derivatives IPOPT needs are maps of the interval's own.  Build once
+    the mesh of each arc inside an MX graph: building costs about the same for any number
+    of intervals, and the derivatives IPOPT needs are maps of the interval's own
+    (``derivatives="assembled"``; ``"sx"`` expands the NLP to SX, ``"mx"`` leaves its
+    derivatives to CasADi's AD of the MX graph -- both for comparison).  Build once
     (:func:`transcription` caches it), then :meth:`solve` with the numbers of a problem.
     """
 
     def __init__(self, case: str, option_key: tuple, objective: str, arcs: Sequence[Arc],
-                 degree: int, rate: bool = False, expand: bool | None = None):
+                 degree: int, rate: bool = False, derivatives: str = "assembled"):
         if objective not in OBJECTIVES:
             raise ValueError(objective)
         t_build = time.perf_counter()
@@ -391,6 +393,7 @@ class Transcription:
         x_prev = W["Xinit"]
         cost = ca.MX(0)
         rate_U, rate_h = [], []
+        calls: list[MappedCall] = []
         prev_linear_end = None
         tau_c = ca.DM(tau[1:])
         for ia, arc in enumerate(self.arcs):
@@ -422,19 +425,19 @@ class Transcription:
                 Mc = ca.repmat(sgn * Mb, 1, nd)
             else:
                 Mc, M0 = W[f"U{ia}"], W[f"U0_{ia}"]
-            fint = interval_function(case, option_key, d, arc.mode).map(n)
-            coll, alg_c, alg_0, taut_c, taut_0, a_c, a_0, guard_c = fint(
-                starts, Xc, Sc, S0, Mc, M0, t0s, h, ca.repmat(phys, 1, n))
-            G.add(f"coll{ia}", coll)
-            G.add(f"alg{ia}", alg_c)
-            G.add(f"alg0_{ia}", alg_0)
-            G.add(f"taut{ia}", taut_c)
-            G.add(f"taut0_{ia}", taut_0)
+            base = interval_function(case, option_key, d, arc.mode)
+            call = MappedCall(base, n, [starts, Xc, Sc, S0, Mc, M0, t0s, h], ca.repmat(phys, 1, n))
+            outs = base.map(n)(*call.ins, call.param)
+            coll, alg_c, alg_0, taut_c, taut_0, a_c, a_0, guard_c = outs
+            used = [("coll", 0), ("alg", 1), ("alg0_", 2), ("taut", 3), ("taut0_", 4)]
             if arc.kind == "speed":
-                G.add(f"acc{ia}", a_c)
-                G.add(f"acc0_{ia}", a_0)
+                used += [("acc", 5), ("acc0_", 6)]
             if F.has_guard:
-                G.add(f"guard{ia}", guard_c)
+                used += [("guard", 7)]
+            for name, j in used:
+                G.add(f"{name}{ia}", outs[j])
+                call.used[f"{name}{ia}"] = j
+            calls.append(call)
             if objective == "peak" and arc.kind in ("free", "linear", "taut", "speed"):
                 Mall = W[f"U{ia}"] if arc.kind in ("free", "linear") else ca.horzcat(M0, Mc)
                 G.add(f"peak_hi{ia}", Mall - peak)
@@ -487,14 +490,19 @@ class Transcription:
         g = G.stack()
         self.nw, self.ng, self.np = W.size, G.size, P.size
         nlp = {"x": w, "f": f, "g": g, "p": p}
-        total = sum(a.intervals for a in self.arcs)
-        #: SX expansion pays while the mesh is small (fast evaluations, build time growing
-        #: with the mesh); beyond EXPAND_LIMIT intervals the mapped MX graph builds in
-        #: constant time and that dominates a refinement step.
-        self.expanded = total <= EXPAND_LIMIT if expand is None else bool(expand)
+        #: derivatives: ``assembled`` (default) -- Jacobian and Hessian from the mapped SX
+        #: derivatives of one interval (:mod:`winchocp.ocp_derivatives`); ``sx`` -- the
+        #: NLP expanded to SX; ``mx`` -- CasADi's derivatives of the mapped MX graph
+        self.derivatives = derivatives
         self._nlp = nlp
+        self._solver_opts = dict(IPOPT_OPTIONS, expand=derivatives == "sx")
+        if derivatives == "assembled":
+            jac_g, hess = derivative_functions(w, p, f, G, calls)
+            self._solver_opts.update(jac_g=jac_g, hess_lag=hess)
+        elif derivatives != "mx" and derivatives != "sx":
+            raise ValueError(f"derivatives {derivatives!r}")
         self.solver = ca.nlpsol(f"ocp_{case}_{objective}", "ipopt", nlp,
-                                dict(IPOPT_OPTIONS, expand=self.expanded, **WARM_OPTIONS))
+                                dict(self._solver_opts, **WARM_OPTIONS))
         self._cold_solver = None
         self._last: tuple[np.ndarray, Solution] | None = None
         self.build_s = time.perf_counter() - t_build
@@ -646,7 +654,7 @@ class Transcription:
         """The same NLP with IPOPT's default starting point (a fallback), built lazily."""
         if self._cold_solver is None:
             self._cold_solver = ca.nlpsol(f"ocp_{self.case}_{self.objective}_cold", "ipopt",
-                                          self._nlp, dict(IPOPT_OPTIONS, expand=self.expanded))
+                                          self._nlp, self._solver_opts)
         return self._cold_solver
 
     def solve(self, prob: Mapping[str, Any], fracs: Sequence[np.ndarray], w0: np.ndarray,
