@@ -205,3 +205,36 @@ def _uniform(arcs: Sequence[Arc]) -> list[np.ndarray]:
     return [np.full(a.intervals, 1.0 / a.intervals) for a in arcs]
 
 
+
+
+# ---------------------------------------------------------------------------------------
+# a-posteriori error of piecewise-constant torques (objective ``effort``)
+# ---------------------------------------------------------------------------------------
+def _slopes(a: ArcSolution) -> tuple[np.ndarray, np.ndarray]:
+    b = a.breaks
+    mid = 0.5 * (b[:-1] + b[1:])
+    return mid, np.gradient(a.M[:, 0], mid)
+
+
+def projection_error(sol: Solution, counts: Sequence[int] | None = None) -> float:
+    """Leading error term of the minimum of the integral of M^2 with piecewise-constant
+    torques: sum over the intervals of ``free`` arcs of h^3 M'^2 / 12, the squared distance
+    of the smooth optimal torque from its interval means (the first-order change of the
+    objective vanishes at the optimum; the torque enters the dynamics linearly, which
+    filters the zero-mean remainder).  ``counts``: predict it for that many intervals per
+    arc, equidistributed for the torque of ``sol`` (:func:`_equidistributed`), instead of
+    evaluating it on the mesh of ``sol``."""
+    total = 0.0
+    for i, a in enumerate(sol.arcs):
+        if a.arc.kind != "free" or a.n < 3:
+            continue
+        mid, slope = _slopes(a)
+        if counts is None:
+            h = a.duration * a.frac
+        else:
+            fr = _equidistributed(a, int(counts[i]))
+            h = a.duration * fr
+            b = a.t0 + np.concatenate([[0.0], np.cumsum(h)])
+            slope = np.interp(0.5 * (b[:-1] + b[1:]), mid, slope)
+        total += float(np.sum(h**3 * slope**2)) / 12.0
+    return total

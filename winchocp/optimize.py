@@ -62,7 +62,8 @@ from .collocation import Arc, ArcSolution, Solution, lagrange_matrix, transcript
 from .ocp_problem import (DEFAULT_MMAX, DEFAULT_T, OBJECTIVES, OCP_PARAMETERS, Problem, _setup,
                           default_T, ocp_parameters)
 from .ocp_arcs import (CONTROL_KINDS, INTERIOR_KINDS, _arcs_from_structure, _bang_bang_junctions,
-                       _equidistributed, _labels, _simplify, _structure, _uniform, _with_taut_junctions)
+                       _equidistributed, _labels, _simplify, _structure, _uniform, _with_taut_junctions,
+                       projection_error)
 from .ocp_verify import bound_torque as _bound_torque, p_full as _p_full, verify
 from .errors import InfeasibleError, ParameterError
 
@@ -76,6 +77,8 @@ STATE_TOL = 1e-7
 PATH_TOL = 1e-7
 MAX_REFINEMENTS = 5
 MAX_INTERVALS = 1600
+#: A predicted mesh aims at this fraction of the objective tolerance.
+SAFETY = 0.5
 #: From this many first-mesh intervals on, a uniform solve on SEQUENCE_INTERVALS starts it.
 SEQUENCE_FROM = 200
 SEQUENCE_INTERVALS = 50
@@ -209,6 +212,32 @@ def _order(sol: Solution, degree: int, objective: str) -> int:
             return 1
         return 2 if "free" in kinds else 4
     return 2 * degree - 1
+
+
+def _predicted_counts(sol: Solution, counts: np.ndarray, calib: float, target: float) -> np.ndarray:
+    """Intervals per arc, all arcs scaled alike by the smallest factor 2^(k/4) >= 1.5 (a
+    ladder: nearby problems get the same mesh sizes and so reuse the cached NLPs) for which
+    ``calib`` times the predicted :func:`projection_error` is below ``target`` (absolute)."""
+    for k in range(3, 40):
+        new = np.ceil(2.0 ** (k / 4) * counts).astype(int)
+        if calib * projection_error(sol, new) <= target:
+            break
+    return new
+
+
+def _calibrated_estimate(prev: Solution, sol: Solution, calib: float) -> tuple[float, float]:
+    """Relative objective error of ``sol`` from two meshes with the error model
+    c * projection_error (Richardson's extrapolation with that functional in place of
+    h^2): c from the change of the objective between the meshes; returns (estimate, c).
+    Should c be far from 1 (the asymptotic value) the estimate falls back to the larger of
+    the functional and the change itself."""
+    E0, E1 = projection_error(prev), projection_error(sol)
+    dJ = prev.objective - sol.objective
+    scale = max(abs(sol.objective), 1e-300)
+    c = dJ / (E0 - E1) if E0 > E1 else math.nan
+    if 0.5 <= c <= 2.0:
+        return max(c, 1.0) * E1 / scale, c
+    return max(E1, abs(dJ)) / scale, calib
 
 
 def _objective_tol(tol: float | None, sol: Solution) -> float:
@@ -357,19 +386,31 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
                            f"({sol2.status}); the first mesh was refined instead. ")
         tr_c, sol_c, fr_c = best
         prev = None
+        # effort with piecewise-constant torques: the next mesh is the one predicted to
+        # meet tol (the error functional of projection_error), not the doubled one
+        predictive = pr.objective == "effort" and _order(sol_c, degree, pr.objective) == 2
+        calib, est = 1.0, math.inf
         for level in range(max_refinements + 1):
             if level > 0:
-                if 2 * sum(a.intervals for a in tr_c.arcs) > max_intervals:
-                    message += (f"stopped at {sum(a.intervals for a in tr_c.arcs)} intervals "
-                                f"(max_intervals = {max_intervals}). ")
-                    break
-                arcs_n = [Arc(a.mode, 2 * a.intervals, a.kind) for a in tr_c.arcs]
+                old = np.array([a.intervals for a in tr_c.arcs])
+                if predictive and est > _objective_tol(tol, sol_c):
+                    counts = _predicted_counts(sol_c, old, calib,
+                                               SAFETY * _objective_tol(tol, sol_c) * abs(sol_c.objective))
+                else:
+                    counts = 2 * old
+                if counts.sum() > max_intervals:
+                    counts = np.floor(counts * max_intervals / counts.sum()).astype(int)
+                    if counts.sum() < 1.2 * old.sum():
+                        message += (f"stopped at {old.sum()} intervals "
+                                    f"(max_intervals = {max_intervals}). ")
+                        break
+                arcs_n = [Arc(a.mode, int(k), a.kind) for a, k in zip(tr_c.arcs, counts)]
                 fr_n = []
-                for a_old, a_sol in zip(tr_c.arcs, sol_c.arcs):
-                    if a_old.kind in INTERIOR_KINDS:
-                        fr_n.append(_equidistributed(a_sol, 2 * a_old.intervals))
+                for a_new, a_sol in zip(arcs_n, sol_c.arcs):
+                    if a_new.kind in INTERIOR_KINDS:
+                        fr_n.append(_equidistributed(a_sol, a_new.intervals))
                     else:
-                        fr_n.append(np.full(2 * a_old.intervals, 1.0 / (2 * a_old.intervals)))
+                        fr_n.append(np.full(a_new.intervals, 1.0 / a_new.intervals))
                 g_n = _solution_guess(sol_c, tr_c.tau)
                 durs_n = [a.duration for a in sol_c.arcs]
                 tr_n, sol_n = _solve(pr, arcs_n, fr_n, g_n, durs_n, degree, warm=sol_c)
@@ -385,9 +426,12 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
                 prev = sol_c
                 tr_c, sol_c, fr_c = tr_n, sol_n, fr_n
             est = math.inf
-            if prev is not None:
+            if prev is not None and predictive:
+                est, calib = _calibrated_estimate(prev, sol_c, calib)
+            elif prev is not None:
                 p = _order(sol_c, degree, pr.objective)
-                est = abs(sol_c.objective - prev.objective) / (2.0**p - 1.0) / max(abs(sol_c.objective), 1e-300)
+                r = sum(a.intervals for a in tr_c.arcs) / sum(a.arc.intervals for a in prev.arcs)
+                est = abs(sol_c.objective - prev.objective) / (r**p - 1.0) / max(abs(sol_c.objective), 1e-300)
             tol_eff = _objective_tol(tol, sol_c)
             history[-1].update(error_estimate=est)
             if est > tol_eff:
