@@ -24,8 +24,15 @@ Method (see :mod:`winchocp.collocation` for the transcription):
    arcs the chosen torque representation on a mesh equidistributed for its variation (a
    bang arc next to an interior arc stays part of it: its junction is then reported from
    where the torque meets the bound);
-4. the arc meshes are doubled until the objective error estimate is below ``tol`` and the
-   re-simulation passes ``state_tol`` and ``path_tol``.
+4. the arc meshes are refined until the objective error estimate is below ``tol`` and the
+   re-simulation passes ``state_tol`` and ``path_tol``: doubled, with the estimate from the
+   last two meshes and the expected order; for ``effort`` with piecewise-constant torques
+   the next mesh is instead the one predicted to meet ``tol`` / 2 by the a-posteriori error
+   functional sum h^3 M'^2 / 12 of the last solve (:func:`winchocp.ocp_arcs.projection_error`,
+   the mesh sizes on a 2^(k/4) ladder so that re-solves reuse the cached NLPs), and the
+   estimate is c times that functional on the new mesh, c fitted to the change of the
+   objective between the two meshes (Richardson's extrapolation with the functional in
+   place of h^2; c is 1.0-1.06 for case 1, the functional alone within 5 % of the error).
 
 Every NLP is built once per structure and cached (:func:`winchocp.collocation.transcription`);
 a cached NLP last solved for numbers within 10 % restarts IPOPT from that primal-dual
@@ -292,12 +299,14 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     bound, boundary arcs the torque that holds the constraint active.
 
     ``refine`` (default): detect the arc structure, re-solve with the switching times as
-    unknowns and double the arc meshes (interior arcs equidistributed for the torque's
-    variation) until the objective has converged to ``tol`` -- relative error estimated
-    from two meshes and the expected order; default :data:`TOL` = 1e-7, or
+    unknowns and refine the arc meshes (doubled, or for ``effort`` with piecewise-constant
+    torques to the size predicted by the error functional; interior arcs equidistributed
+    for the torque's variation) until the objective has converged to ``tol`` -- relative
+    error estimated from two meshes and the expected order (or the calibrated functional,
+    see the module doc); default :data:`TOL` = 1e-7, or
     :data:`TOL_CONSTANT` = 1e-5 while an interior arc is piecewise constant (its objective
     converges at O(h^2)) -- and the IDAS re-simulation meets ``state_tol`` (m and m/s,
-    1e-7) and ``path_tol`` (1e-7), within ``max_refinements`` doublings and
+    1e-7) and ``path_tol`` (1e-7), within ``max_refinements`` refinements and
     ``max_intervals`` intervals.  With ``dM_max`` no structure is detected (the arcs stay
     free) and only the mesh is refined.  ``verify_result=False`` skips the re-simulation.
     A fixed ``T`` is first checked against the minimum time.
