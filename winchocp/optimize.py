@@ -24,8 +24,15 @@ Method (see :mod:`winchocp.collocation` for the transcription):
    arcs the chosen torque representation on a mesh equidistributed for its variation (a
    bang arc next to an interior arc stays part of it: its junction is then reported from
    where the torque meets the bound);
-4. the arc meshes are doubled until the objective error estimate is below ``tol`` and the
-   re-simulation passes ``state_tol`` and ``path_tol``.
+4. the arc meshes are refined until the objective error estimate is below ``tol`` and the
+   re-simulation passes ``state_tol`` and ``path_tol``: doubled, with the estimate from the
+   last two meshes and the expected order; for ``effort`` with piecewise-constant torques
+   the next mesh is instead the one predicted to meet ``tol`` / 2 by the a-posteriori error
+   functional sum h^3 M'^2 / 12 of the last solve (:func:`winchocp.ocp_arcs.projection_error`,
+   the mesh sizes on a 2^(k/4) ladder so that re-solves reuse the cached NLPs), and the
+   estimate is c times that functional on the new mesh, c fitted to the change of the
+   objective between the two meshes (Richardson's extrapolation with the functional in
+   place of h^2; c is 1.0-1.06 for case 1, the functional alone within 5 % of the error).
 
 Every NLP is built once per structure and cached (:func:`winchocp.collocation.transcription`);
 a cached NLP last solved for numbers within 10 % restarts IPOPT from that primal-dual
@@ -62,7 +69,8 @@ from .collocation import Arc, ArcSolution, Solution, lagrange_matrix, transcript
 from .ocp_problem import (DEFAULT_MMAX, DEFAULT_T, OBJECTIVES, OCP_PARAMETERS, Problem, _setup,
                           default_T, ocp_parameters)
 from .ocp_arcs import (CONTROL_KINDS, INTERIOR_KINDS, _arcs_from_structure, _bang_bang_junctions,
-                       _equidistributed, _labels, _simplify, _structure, _uniform, _with_taut_junctions)
+                       _equidistributed, _labels, _simplify, _structure, _uniform, _with_taut_junctions,
+                       projection_error)
 from .ocp_verify import bound_torque as _bound_torque, p_full as _p_full, verify
 from .errors import InfeasibleError, ParameterError
 
@@ -76,6 +84,8 @@ STATE_TOL = 1e-7
 PATH_TOL = 1e-7
 MAX_REFINEMENTS = 5
 MAX_INTERVALS = 1600
+#: A predicted mesh aims at this fraction of the objective tolerance.
+SAFETY = 0.5
 #: From this many first-mesh intervals on, a uniform solve on SEQUENCE_INTERVALS starts it.
 SEQUENCE_FROM = 200
 SEQUENCE_INTERVALS = 50
@@ -211,6 +221,32 @@ def _order(sol: Solution, degree: int, objective: str) -> int:
     return 2 * degree - 1
 
 
+def _predicted_counts(sol: Solution, counts: np.ndarray, calib: float, target: float) -> np.ndarray:
+    """Intervals per arc, all arcs scaled alike by the smallest factor 2^(k/4) >= 1.5 (a
+    ladder: nearby problems get the same mesh sizes and so reuse the cached NLPs) for which
+    ``calib`` times the predicted :func:`projection_error` is below ``target`` (absolute)."""
+    for k in range(3, 40):
+        new = np.ceil(2.0 ** (k / 4) * counts).astype(int)
+        if calib * projection_error(sol, new) <= target:
+            break
+    return new
+
+
+def _calibrated_estimate(prev: Solution, sol: Solution, calib: float) -> tuple[float, float]:
+    """Relative objective error of ``sol`` from two meshes with the error model
+    c * projection_error (Richardson's extrapolation with that functional in place of
+    h^2): c from the change of the objective between the meshes; returns (estimate, c).
+    Should c be far from 1 (the asymptotic value) the estimate falls back to the larger of
+    the functional and the change itself."""
+    E0, E1 = projection_error(prev), projection_error(sol)
+    dJ = prev.objective - sol.objective
+    scale = max(abs(sol.objective), 1e-300)
+    c = dJ / (E0 - E1) if E0 > E1 else math.nan
+    if 0.5 <= c <= 2.0:
+        return max(c, 1.0) * E1 / scale, c
+    return max(E1, abs(dJ)) / scale, calib
+
+
 def _objective_tol(tol: float | None, sol: Solution) -> float:
     if tol is not None:
         return float(tol)
@@ -263,12 +299,14 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     bound, boundary arcs the torque that holds the constraint active.
 
     ``refine`` (default): detect the arc structure, re-solve with the switching times as
-    unknowns and double the arc meshes (interior arcs equidistributed for the torque's
-    variation) until the objective has converged to ``tol`` -- relative error estimated
-    from two meshes and the expected order; default :data:`TOL` = 1e-7, or
+    unknowns and refine the arc meshes (doubled, or for ``effort`` with piecewise-constant
+    torques to the size predicted by the error functional; interior arcs equidistributed
+    for the torque's variation) until the objective has converged to ``tol`` -- relative
+    error estimated from two meshes and the expected order (or the calibrated functional,
+    see the module doc); default :data:`TOL` = 1e-7, or
     :data:`TOL_CONSTANT` = 1e-5 while an interior arc is piecewise constant (its objective
     converges at O(h^2)) -- and the IDAS re-simulation meets ``state_tol`` (m and m/s,
-    1e-7) and ``path_tol`` (1e-7), within ``max_refinements`` doublings and
+    1e-7) and ``path_tol`` (1e-7), within ``max_refinements`` refinements and
     ``max_intervals`` intervals.  With ``dM_max`` no structure is detected (the arcs stay
     free) and only the mesh is refined.  ``verify_result=False`` skips the re-simulation.
     A fixed ``T`` is first checked against the minimum time.
@@ -357,19 +395,31 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
                            f"({sol2.status}); the first mesh was refined instead. ")
         tr_c, sol_c, fr_c = best
         prev = None
+        # effort with piecewise-constant torques: the next mesh is the one predicted to
+        # meet tol (the error functional of projection_error), not the doubled one
+        predictive = pr.objective == "effort" and _order(sol_c, degree, pr.objective) == 2
+        calib, est = 1.0, math.inf
         for level in range(max_refinements + 1):
             if level > 0:
-                if 2 * sum(a.intervals for a in tr_c.arcs) > max_intervals:
-                    message += (f"stopped at {sum(a.intervals for a in tr_c.arcs)} intervals "
-                                f"(max_intervals = {max_intervals}). ")
-                    break
-                arcs_n = [Arc(a.mode, 2 * a.intervals, a.kind) for a in tr_c.arcs]
+                old = np.array([a.intervals for a in tr_c.arcs])
+                if predictive and est > _objective_tol(tol, sol_c):
+                    counts = _predicted_counts(sol_c, old, calib,
+                                               SAFETY * _objective_tol(tol, sol_c) * abs(sol_c.objective))
+                else:
+                    counts = 2 * old
+                if counts.sum() > max_intervals:
+                    counts = np.floor(counts * max_intervals / counts.sum()).astype(int)
+                    if counts.sum() < 1.2 * old.sum():
+                        message += (f"stopped at {old.sum()} intervals "
+                                    f"(max_intervals = {max_intervals}). ")
+                        break
+                arcs_n = [Arc(a.mode, int(k), a.kind) for a, k in zip(tr_c.arcs, counts)]
                 fr_n = []
-                for a_old, a_sol in zip(tr_c.arcs, sol_c.arcs):
-                    if a_old.kind in INTERIOR_KINDS:
-                        fr_n.append(_equidistributed(a_sol, 2 * a_old.intervals))
+                for a_new, a_sol in zip(arcs_n, sol_c.arcs):
+                    if a_new.kind in INTERIOR_KINDS:
+                        fr_n.append(_equidistributed(a_sol, a_new.intervals))
                     else:
-                        fr_n.append(np.full(2 * a_old.intervals, 1.0 / (2 * a_old.intervals)))
+                        fr_n.append(np.full(a_new.intervals, 1.0 / a_new.intervals))
                 g_n = _solution_guess(sol_c, tr_c.tau)
                 durs_n = [a.duration for a in sol_c.arcs]
                 tr_n, sol_n = _solve(pr, arcs_n, fr_n, g_n, durs_n, degree, warm=sol_c)
@@ -385,9 +435,12 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
                 prev = sol_c
                 tr_c, sol_c, fr_c = tr_n, sol_n, fr_n
             est = math.inf
-            if prev is not None:
+            if prev is not None and predictive:
+                est, calib = _calibrated_estimate(prev, sol_c, calib)
+            elif prev is not None:
                 p = _order(sol_c, degree, pr.objective)
-                est = abs(sol_c.objective - prev.objective) / (2.0**p - 1.0) / max(abs(sol_c.objective), 1e-300)
+                r = sum(a.intervals for a in tr_c.arcs) / sum(a.arc.intervals for a in prev.arcs)
+                est = abs(sol_c.objective - prev.objective) / (r**p - 1.0) / max(abs(sol_c.objective), 1e-300)
             tol_eff = _objective_tol(tol, sol_c)
             history[-1].update(error_estimate=est)
             if est > tol_eff:
