@@ -37,28 +37,34 @@ def crossings(guards: np.ndarray, rates: np.ndarray, dt: np.ndarray, directions:
     ``s`` is None for a sign change.
     """
     h = guards * directions[:, None, None]  # before: h < 0, after: h >= 0
-    r = rates * directions[:, None, None]
-    b0, b1 = r[..., :-1] * dt[None], r[..., 1:] * dt[None]  # slopes scaled to each interval
+    hb, ha = h[..., :-1], h[..., 1:]
     inc, sup = inclusive.T, suppress.T
-    before = h[..., :-1] < 0
+    before = hb < 0
     before[..., 0] |= inc & (h[..., 0] == 0)
     before[..., 0] &= ~sup
-    hit = before & (h[..., 1:] >= 0)
+    after = ha >= 0
+    hit = before & after
     hit[..., 0] |= inc & (h[..., 0] > 0)  # already past at the start: happens at once
-    # the cubic Hermite interpolant cannot exceed max(h0, h1) + 4/27 (|b0| + |b1|): a cheap
-    # filter before the exact peak is computed
-    candidates = before & (h[..., 1:] < 0) & (np.maximum(h[..., :-1], h[..., 1:])
-                                               + (4.0 / 27.0) * (np.abs(b0) + np.abs(b1)) >= 0)
-    hidden_s = np.full(h[..., 1:].shape, np.nan)
-    if candidates.any():  # only where the guard heads towards zero at an end
-        hidden_s[candidates] = _hermite_peak(h[..., :-1][candidates], h[..., 1:][candidates],
-                                             b0[candidates], b1[candidates])
-    hidden = candidates & np.isfinite(hidden_s)
+    # the cubic Hermite interpolant (slopes b = rate dt) cannot exceed
+    # max(h0, h1) + 4/27 (|b0| + |b1|): a cheap filter before the exact peak is computed
+    ar = np.abs(rates)
+    bound = (ar[..., :-1] + ar[..., 1:]) * ((4.0 / 27.0) * dt)
+    bound += np.maximum(hb, ha)
+    candidates = before & ~after & (bound >= 0)
+    hidden = {}
+    flat = candidates.ravel().nonzero()[0]  # (np.nonzero on the 3-D array is ten times slower)
+    if flat.size:  # only where the guard heads towards zero at an end
+        e, i, j = np.unravel_index(flat, candidates.shape)
+        scale = directions[e] * dt[i, j]
+        peak = _hermite_peak(hb[e, i, j], ha[e, i, j], rates[e, i, j] * scale, rates[e, i, j + 1] * scale)
+        hidden = {q: float(s) for q, s in zip(zip(e.tolist(), i.tolist(), j.tolist()), peak) if s == s}
     out = [[] for _ in range(h.shape[1])]
-    for e, i, j in sorted(zip(*np.nonzero(hit | hidden))):
-        s = None if hit[e, i, j] else float(hidden_s[e, i, j])
+    per_event, n = hit.shape[1] * hit.shape[2], hit.shape[2]
+    signs = [(k // per_event, k % per_event // n, k % n) for k in hit.ravel().nonzero()[0].tolist()]
+    for e, i, j in sorted(signs + list(hidden)):
+        s = hidden.get((e, i, j))  # None: a sign change
         if every[e] or not any(q[1] == e for q in out[i]):
-            out[i].append((int(j), int(e), s))
+            out[i].append((j, e, s))
     return [sorted(run, key=lambda item: item[0]) for run in out]
 
 

@@ -52,12 +52,12 @@ class Vectorized:
         self.supported &= self.n_out is not None
 
     def __call__(self, *args) -> np.ndarray:
-        cols = max(np.shape(a)[-1] if np.ndim(a) == 2 else 1 for a in args)
-        if cols == 0 or any(np.size(a) == 0 for a in args):
+        inputs = [_rows(a) for a in args]
+        cols = max(a.shape[1] for a in inputs)
+        if cols == 0 or any(a.size == 0 for a in inputs):
             return np.zeros((self.f.nnz_out(0), 0))
         if not self.supported or cols < _REPLAY_FROM:
-            return self._by_column(args, cols)
-        inputs = [np.atleast_2d(np.asarray(a, dtype=float)) for a in args]
+            return self._by_column(inputs, cols)
         work: dict[int, np.ndarray] = {}
         out = np.zeros((self.n_out, cols))
         with np.errstate(all="ignore"):
@@ -79,12 +79,17 @@ class Vectorized:
     def _by_column(self, args, cols: int) -> np.ndarray:
         """Column by column through CasADi's buffer API (cheaper than a replay on few columns)."""
         call = buffered(self.f)
-        args = [np.asarray(a, dtype=float) for a in args]
-        wide = [a.ndim == 2 and a.shape[1] > 1 for a in args]  # the others are one column for all
+        wide = [a.shape[1] > 1 for a in args]  # the others are one column for all
         out = np.empty((self.f.nnz_out(0), cols))
         for k in range(cols):
             out[:, k] = call(*(a[:, k:k + 1] if w else a for a, w in zip(args, wide)))[0].ravel()
         return out
+
+
+def _rows(a) -> np.ndarray:
+    """An argument as a 2-D float array (a scalar or a vector is one column)."""
+    a = np.asarray(a, dtype=float)
+    return a if a.ndim == 2 else a.reshape(-1, 1)
 
 
 def evaluate(f: ca.Function, *args) -> np.ndarray:
