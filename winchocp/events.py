@@ -142,43 +142,45 @@ def locate(evaluate: Callable, t_lo: np.ndarray, t_hi: np.ndarray, h_lo: np.ndar
     the point it is reached from (None: the bracket's start), the Taylor step from there, and
     whether an integration failed.
     """
-    lo, hi = t_lo.astype(float).copy(), t_hi.astype(float).copy()
-    hlo, hhi = h_lo.astype(float).copy(), h_hi.astype(float).copy()
-    t_out, payload = hi.copy(), list(hi_payload)
-    delta = np.zeros_like(lo)
-    failed = np.zeros(lo.shape, dtype=bool)
-    done = (hlo >= 0) | (hhi == 0)
-    t_out[hlo >= 0] = lo[hlo >= 0]
-    for k in np.flatnonzero(hlo >= 0):  # zero or already past at the start
-        payload[k] = None
-    guess = hermite_root(lo, hi, hlo, hhi, d_lo, d_hi)
+    lo, hi = np.asarray(t_lo, float).tolist(), np.asarray(t_hi, float).tolist()
+    hlo, hhi = np.asarray(h_lo, float).tolist(), np.asarray(h_hi, float).tolist()
+    tol = np.asarray(tol, float).tolist()
+    count = len(lo)
+    t_out, payload = list(hi), list(hi_payload)
+    delta, failed = [0.0] * count, [False] * count
+    done = [hlo[k] >= 0 or hhi[k] == 0 for k in range(count)]
+    for k in range(count):
+        if hlo[k] >= 0:  # zero or already past at the start
+            t_out[k], payload[k] = lo[k], None
+    guess = hermite_root(t_lo, t_hi, h_lo, h_hi, d_lo, d_hi).tolist()
     for _ in range(maxiter):
-        idx = np.flatnonzero(~done)
-        if idx.size == 0:
+        idx = [k for k in range(count) if not done[k]]
+        if not idx:
             break
-        t = guess[idx]
-        h, d, pay = evaluate(idx, t)
-        for n, k in enumerate(idx):
-            if not np.isfinite(h[n]):
+        t = [guess[k] for k in idx]
+        h, d, pay = evaluate(np.array(idx), np.array(t))
+        for n, (k, tn, hn, dn) in enumerate(zip(idx, t, h.tolist(), d.tolist())):
+            if not math.isfinite(hn):
                 done[k] = failed[k] = True
                 continue
-            if h[n] >= 0:
-                hi[k], hhi[k] = t[n], h[n]
+            if hn >= 0:
+                hi[k], hhi[k] = tn, hn
             else:
-                lo[k], hlo[k] = t[n], h[n]
-            step = -h[n] / d[n] if d[n] != 0 and np.isfinite(d[n]) else np.inf
-            if abs(step) <= max(taylor, tol[k]) and lo[k] <= t[n] + step <= hi[k]:
+                lo[k], hlo[k] = tn, hn
+            step = -hn / dn if dn != 0 and math.isfinite(dn) else math.inf
+            if abs(step) <= max(taylor, tol[k]) and lo[k] <= tn + step <= hi[k]:
                 done[k] = True
-                t_out[k], payload[k], delta[k] = t[n] + step, pay[n], step
+                t_out[k], payload[k], delta[k] = tn + step, pay[n], step
                 continue
             if hi[k] - lo[k] <= tol[k]:  # bracket closed without a usable derivative
                 done[k] = True
-                t_out[k], payload[k], delta[k] = t[n], pay[n], 0.0
+                t_out[k], payload[k], delta[k] = tn, pay[n], 0.0
                 continue
-            nxt = t[n] + step
+            nxt = tn + step
             if not (lo[k] < nxt < hi[k]):  # Newton left the bracket: secant on it
                 nxt = hi[k] - hhi[k] * (hi[k] - lo[k]) / (hhi[k] - hlo[k])
                 if not (lo[k] < nxt < hi[k]):
                     nxt = 0.5 * (lo[k] + hi[k])
             guess[k] = nxt
+    t_out, delta, failed = np.array(t_out), np.array(delta), np.array(failed, dtype=bool)
     return t_out, payload, delta, failed

@@ -199,12 +199,19 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
                        np.repeat(P[:-2], n + 1, axis=1)).reshape(2, len(dae.events), len(act), n + 1)
         G, D = GD[0], GD[1]
         for i, r in enumerate(act):
-            _restart_side(G[:, i], directions, r.just_fired)
+            if r.just_fired:
+                _restart_side(G[:, i], directions, r.just_fired)
         ok = [i for i, r in enumerate(act) if errors[i] is None]
         n_ev = len(dae.events)
-        inclusive = np.array([terminal & (not act[i].started) for i in ok], dtype=bool).reshape(len(ok), n_ev)
-        suppress = np.array([[e in act[i].just_fired for e in range(n_ev)] for i in ok], dtype=bool).reshape(len(ok), n_ev)
-        hits = crossings(G[:, ok], D[:, ok], np.diff(T[ok], axis=1), directions, inclusive, suppress, every)
+        inclusive = np.zeros((len(ok), n_ev), dtype=bool)
+        suppress = np.zeros((len(ok), n_ev), dtype=bool)
+        for k, i in enumerate(ok):
+            if not act[i].started:
+                inclusive[k] = terminal
+            for e in act[i].just_fired:
+                suppress[k, e] = True
+        sel = slice(None) if len(ok) == len(act) else ok  # a slice as a rule: views, not copies
+        hits = crossings(G[:, sel], D[:, sel], np.diff(T[sel], axis=1), directions, inclusive, suppress, every)
         requests = []  # (run, event, column before the crossing, hidden-excursion hint)
         for i, run_hits in zip(ok, hits):
             # everything up to the grid interval of the first stopping event; which of the
@@ -287,7 +294,9 @@ def _locate(dae, method, f_step, act, requests, T, XX, QQ, P, G, D, directions):
         g, dg, xd, xdd, pw = _guards(dae, t, X1[:, :, 0].T, p_lo[:, idx])
         cols = np.arange(idx.size)
         h = d[idx] * g[ei[idx], cols]
-        h[[e is not None for e in errors]] = np.nan
+        for n, e in enumerate(errors):
+            if e is not None:
+                h[n] = np.nan
         return h, d[idx] * dg[ei[idx], cols], [(X1[n, :, 0], Q1[n, 0], xd[:, n], xdd[:, n], pw[n])
                                                for n in range(idx.size)]
 
@@ -309,11 +318,12 @@ def _locate(dae, method, f_step, act, requests, T, XX, QQ, P, G, D, directions):
                 real[q] = False
     tol = 1e-13 * np.maximum(1.0, np.abs(t_hi)) + 1e-13
     keep = np.flatnonzero(real & ~pre_failed)
-    sub = lambda a: a[keep]  # noqa: E731
+    everything = keep.size == len(ri)  # as a rule: no copies
+    sub = (lambda a: a) if everything else (lambda a: a[keep])  # noqa: E731
     t_ev, payload, delta, failed = np.zeros(len(ri)), [False] * len(ri), np.zeros(len(ri)), np.zeros(len(ri), bool)
     if keep.size:
-        res = locate(lambda idx, t: evaluate(keep[idx], t), sub(t_lo), sub(t_hi), sub(h_lo), sub(h_hi),
-                     sub(d_lo), sub(d_hi), [hi_payload[q] for q in keep], sub(tol))
+        res = locate(evaluate if everything else (lambda idx, t: evaluate(keep[idx], t)), sub(t_lo), sub(t_hi),
+                     sub(h_lo), sub(h_hi), sub(d_lo), sub(d_hi), [hi_payload[q] for q in keep], sub(tol))
         t_ev[keep], delta[keep], failed[keep] = res[0], res[2], res[3]
         for n, q in enumerate(keep):
             payload[q] = res[1][n]
