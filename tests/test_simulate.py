@@ -353,6 +353,27 @@ def test_simulate_many_empty_and_bad_input():
         simulate_many("ex1", [{}, {"M": "x"}])
 
 
+def test_simulate_many_on_worker_processes_equals_serial():
+    """workers=2 splits the batch over two processes (>= 32 runs each); the results are the
+    serial ones, in order, failures included; a map-like callable is used as given."""
+    rng = np.random.default_rng(7)
+    sets = [{"M": float(M), "m": float(m)} for M, m in zip(rng.uniform(45, 70, 70), rng.uniform(15, 25, 70))]
+    sets[5] = {"M": 1e300}  # an integrator failure, returned as data
+    serial = simulate_many("ex1", sets, method="cvodes")
+    for workers in (2, -1, map):
+        parallel = simulate_many("ex1", sets, method="cvodes", workers=workers)
+        assert len(parallel) == len(sets)
+        for a, b in zip(serial, parallel):
+            _same(a, b, tol=0.0)
+    assert parallel[5].status == "failed"
+
+
+@pytest.mark.parametrize("bad", [0, -2, 1.5, "2", True])
+def test_simulate_many_rejects_bad_worker_counts(bad):
+    with pytest.raises(ParameterError, match="workers"):
+        simulate_many("ex1", [{}], workers=bad)
+
+
 # -- integrator failures --------------------------------------------------------------------
 @pytest.mark.parametrize("method", METHODS)
 def test_integration_error_carries_partial_result(method):

@@ -9,9 +9,10 @@ one mapped integrator call per stretch; :func:`simulate` is the single-run case 
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -20,6 +21,7 @@ from .events import crossings, locate
 from .fastcall import buffered
 from .integrators import METHODS, integrator, pointwise, run_batch
 from .models import DAE, get_model
+from .parallel import parallel_map, worker_count
 from .results.trajectory import EventRecord, SolverStats, Trajectory
 
 _MIN_SCAN = 200  # events are found on the output grid: never coarser than t_end / 200
@@ -126,11 +128,14 @@ def simulate(case, params: Mapping[str, Any] | None = None, *, method: str = "id
 def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str = "idas",
                   t_end: float | None = None, rtol: float = 1e-10, atol: float = 1e-12,
                   torque: tuple[Sequence[float], Sequence[float]] | None = None,
-                  n_points: int = 400) -> list[Trajectory]:
+                  n_points: int = 400, workers: int | Callable = 1) -> list[Trajectory]:
     """Simulate many parameter sets of one case at once; failures are returned as data.
 
     Runs that share an option set advance in lockstep, one mapped integrator call per
-    stretch.  Returns one :class:`Trajectory` per entry of ``param_sets``.
+    stretch.  ``workers`` > 1 (or -1: every core) splits the batch over that many
+    processes (at least 32 runs each; :mod:`winchocp.parallel`); a map-like callable is
+    used as ``workers(function, chunks)``.  Returns one :class:`Trajectory` per entry of
+    ``param_sets``, in order.
     """
     model = get_model(case)
     if method not in METHODS:
@@ -146,9 +151,17 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
     if isinstance(param_sets, Mapping):
         raise ParameterError("param_sets", "expected a sequence of parameter mappings", "[{...}, ...]")
 
+    resolved = [model.resolve(params) for params in param_sets]  # bad input raises here
+    workers = worker_count(workers)
+    if workers != 1:
+        for key in {model.option_key(options) for _, options in resolved}:  # inherited by forked workers
+            for n in (_grid_size(n_points), 1):
+                integrator(model.dae(dict(key)), method, rtol, atol, n)
+        job = functools.partial(_serial_batch, case, method=method, t_end=t_end, rtol=rtol, atol=atol,
+                                torque=torque, n_points=n_points)
+        return parallel_map(job, list(param_sets), workers)
     runs, groups = [], {}
-    for i, params in enumerate(param_sets):
-        values, options = model.resolve(params)
+    for values, options in resolved:
         dae = model.dae(options)
         x0 = np.array([values["x0"], values["v0"]])
         breaks, torques = schedule or (np.array([0.0, t_end]), np.array([values["M"]]))
@@ -166,6 +179,16 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
     return [done[id(r)] for r in runs]
 
 
+def _serial_batch(case, param_sets, **settings) -> list[Trajectory]:
+    """One worker's share of a parallel :func:`simulate_many`."""
+    return simulate_many(case, param_sets, workers=1, **settings)
+
+
+def _grid_size(n_points: int) -> int:
+    """Output intervals per stretch: events are found on this grid."""
+    return max(_MIN_SCAN, int(math.ceil(n_points / _STRETCHES)))
+
+
 # -- the engine -----------------------------------------------------------------------------
 def _guards(dae: DAE, t, X, P):
     """At columns (t, X, P): guards (E, N), their rates (E, N), x' (2, N), x'' (2, N), power (N)."""
@@ -176,7 +199,7 @@ def _guards(dae: DAE, t, X, P):
 
 def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) -> None:
     stretch = runs[0].t_end / _STRETCHES
-    n = max(_MIN_SCAN, int(math.ceil(n_points / _STRETCHES)))
+    n = _grid_size(n_points)
     f_grid = integrator(dae, method, rtol, atol, n)
     f_step = integrator(dae, method, rtol, atol, 1)
     directions = np.array([e.direction for e in dae.events], dtype=float)

@@ -1,0 +1,64 @@
+"""Batches of independent runs on several processes.
+
+CasADi's own parallel map (``Function.map(n, "thread")``) was measured no faster than its
+serial map on this package's integrators, and the CasADi Python bindings keep the GIL, so
+threads cannot help either.  A batch is therefore split into contiguous chunks, one per
+worker process.  On POSIX the workers are forked: they inherit the integrators already
+built by the parent (copy-on-write), so a worker starts in milliseconds.  Elsewhere they are
+spawned and build their own.
+
+``workers`` follows scipy's convention (``scipy.optimize.differential_evolution``): an int
+(``-1``: every core), or a map-like callable used as ``workers(function, chunks)``.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any, Callable, Sequence
+
+from .errors import ParameterError
+
+#: a worker process is worth its start-up cost only with at least this many runs
+MIN_RUNS_PER_WORKER = 32
+
+
+def worker_count(workers: Any) -> int | Callable:
+    """``workers`` checked: an int >= 1, -1 for every core, or a map-like callable."""
+    if callable(workers):
+        return workers
+    allowed = "an integer >= 1, -1 (every core) or a map-like callable"
+    if isinstance(workers, bool) or not isinstance(workers, int) or not (workers >= 1 or workers == -1):
+        raise ParameterError("workers", f"{workers!r} is not a worker count", allowed)
+    return os.cpu_count() or 1 if workers == -1 else workers
+
+
+def chunks(items: Sequence, count: int) -> list[list]:
+    """``items`` in ``count`` contiguous chunks of nearly equal size (order kept)."""
+    size, extra = divmod(len(items), count)
+    out, start = [], 0
+    for k in range(count):
+        stop = start + size + (k < extra)
+        out.append(list(items[start:stop]))
+        start = stop
+    return out
+
+
+def parallel_map(function: Callable, items: Sequence, workers: int | Callable) -> list:
+    """``[function(chunk) for chunk in ...]`` flattened, the chunks on ``workers`` processes.
+
+    ``function`` takes a list of items and returns a list of results of the same length
+    (a module-level function or a ``functools.partial`` of one, so that it pickles).  With
+    a callable ``workers`` the chunks are handed to it; with an int, few items or one
+    worker, everything runs here.
+    """
+    if callable(workers):
+        parts = chunks(items, max(1, min(len(items), os.cpu_count() or 1)))
+        return [r for part in workers(function, parts) for r in part]
+    count = min(workers, len(items) // MIN_RUNS_PER_WORKER)
+    if count <= 1:
+        return list(function(list(items)))
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("fork" if "fork" in methods else None)
+    with ProcessPoolExecutor(max_workers=count, mp_context=context) as pool:
+        return [r for part in pool.map(function, chunks(items, count)) for r in part]
