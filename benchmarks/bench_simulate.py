@@ -15,7 +15,9 @@ Side by side in one process, interleaved (A B C D, A B C D, ...), median of the 
    run to a stated tolerance.
 2. a batch of runs (1,000; 200 with --quick) of case 1 with random torques and rope/drum
    masses: one ``winchocp.simulate_many`` call against a loop of LSODA runs (and, for
-   information, against a loop of single ``simulate`` calls).
+   information, against a loop of single ``simulate`` calls), serially and on two worker
+   processes (``workers=2``); the gain of two processes over one on the machine itself is
+   measured alongside, since shared machines rarely give two free cores.
 3. per-run cost against the number of output points: ``n_points`` 100, 400, 1600.
 
 The result is the time ratio (scipy time / winchocp time; > 1 means winchocp is faster).
@@ -162,6 +164,31 @@ def scipy_run(phases, y0, t_end, method, n_points=400, rtol=RTOL, atol=ATOL):
 
 
 # -- timing helpers -----------------------------------------------------------------------------
+def _burn(n: int) -> int:
+    total = 0
+    for i in range(n):
+        total += i * i
+    return total
+
+
+def two_core_speedup(n: int = 2_000_000, repeats: int = 3) -> float:
+    """How much two processes gain over one on this (shared) machine: best of ``repeats``."""
+    import multiprocessing
+    best = 0.0
+    ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else None)
+    with ctx.Pool(2) as pool:
+        pool.map(_burn, [1, 1])
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            _burn(n), _burn(n)
+            serial = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            pool.map(_burn, [n, n])
+            best = max(best, serial / (time.perf_counter() - t0))
+    return best
+
+
+
 def interleaved(contenders: dict, repeats: int) -> dict:
     """Median wall time of each callable, timed A B C, A B C, ... ."""
     times = {k: [] for k in contenders}
@@ -253,8 +280,9 @@ def bench_batch(lines, n_runs, repeats):
 
     results = {}
 
-    def ours(method):
-        results[method] = simulate_many("ex1", sets, method=method, rtol=RTOL, atol=ATOL)
+    def ours(method, workers=1):
+        key = method if workers == 1 else f"{method}, {workers} workers"
+        results[key] = simulate_many("ex1", sets, method=method, rtol=RTOL, atol=ATOL, workers=workers)
 
     def lsoda():
         results["LSODA"] = [scipy_run(ph, y0, model.t_end, "LSODA") for ph, y0 in problems]
@@ -265,8 +293,9 @@ def bench_batch(lines, n_runs, repeats):
 
     simulate_many("ex1", sets[:8], method="idas", rtol=RTOL, atol=ATOL)  # warm-up
     simulate_many("ex1", sets[:8], method="cvodes", rtol=RTOL, atol=ATOL)
-    med = interleaved({"idas": lambda: ours("idas"), "cvodes": lambda: ours("cvodes"), "LSODA": lsoda,
-                       "cvodes, one by one": one_by_one}, repeats)
+    med = interleaved({"idas": lambda: ours("idas"), "cvodes": lambda: ours("cvodes"),
+                       "idas, 2 workers": lambda: ours("idas", 2), "cvodes, 2 workers": lambda: ours("cvodes", 2),
+                       "LSODA": lsoda, "cvodes, one by one": one_by_one}, repeats)
     ref_t = np.array([r[0] for r in results["LSODA"]])
     ref_status = [r[6] for r in results["LSODA"]]
     lines.append(f"2. batch: {n_runs} runs of ex1, random M, m, Mb (all winding), simulate_many vs a loop "
@@ -275,7 +304,7 @@ def bench_batch(lines, n_runs, repeats):
                  f"{'mean rhs/run':>13}")
     nfev = np.mean([r[3] for r in results["LSODA"]])
     ratios = {}
-    for name in ("idas", "cvodes", "cvodes, one by one"):
+    for name in ("idas", "cvodes", "idas, 2 workers", "cvodes, 2 workers", "cvodes, one by one"):
         trs = results[name]
         dt = float(np.max(np.abs(np.array([t.t_final for t in trs]) - ref_t)))
         agree = sum(t.status == s for t, s in zip(trs, ref_status))
@@ -284,8 +313,11 @@ def bench_batch(lines, n_runs, repeats):
                      f"{agree:>6d}/{n_runs:<6d} {'n/a':>13}")
     lines.append(f"{'LSODA':18} {fmt_ms(med['LSODA'] / n_runs)} {1.0:11.2f} {0.0:16.1e} {'-':>13} {nfev:13.0f}")
     lines.append(f"simulate_many vs simulate one by one (cvodes): {med['cvodes, one by one'] / med['cvodes']:.2f}x")
+    lines.append(f"this machine, two processes of a pure-Python loop against one after the other: "
+                 f"{two_core_speedup():.2f}x (2.00 = two free cores)")
     lines.append("target >= 5x LSODA for the batch: " + ", ".join(
-        f"{m} {ratios[m]:.2f} {'met' if ratios[m] >= 5 else 'NOT met'}" for m in ("idas", "cvodes")))
+        f"{m} {ratios[m]:.2f} {'met' if ratios[m] >= 5 else 'NOT met'}"
+        for m in ("idas", "cvodes", "idas, 2 workers", "cvodes, 2 workers")))
     lines.append("")
 
 
