@@ -170,6 +170,7 @@ BAD = [
     ("ex1", {"M": -math.inf}, {}, "M"), ("ex2", {"l": math.inf}, {}, "l"),
     ("ex3", {"m": math.nan}, {}, "m"), ("ex4", {"alpha": math.inf}, {}, "alpha"),
     ("ex1", {"v0": math.nan}, {}, "v0"), ("ex1", {"M": "fifty"}, {}, "M"),
+    ("ex1", {"v0": 1e200}, {}, "v0"), ("ex3", {"v0": -3e8}, {}, "v0"),  # faster than light
     ("ex1", {"M": None}, {}, "M"),
     ("ex1", {"differentiate_inertia": "yes"}, {}, "differentiate_inertia"),
     ("ex1", {"differentiate_inertia": 1}, {}, "differentiate_inertia"),

@@ -24,6 +24,7 @@ from ..errors import ParameterError, unknown_name
 from ..fastcall import buffered
 
 #: Names of the built-in outputs every model provides (see :class:`DAE.outputs`).
+SPEED_OF_LIGHT = 299_792_458.0  #: m/s, the bound on any speed given to the models
 STANDARD_OUTPUTS = ("omega", "r", "ms", "mb", "a", "S", "taut", "power")
 
 
@@ -418,7 +419,10 @@ def common_parameters(**defaults: float) -> dict[str, Parameter]:
         "g": Parameter("g", "m/s^2", 9.81, "gravitational acceleration", **pos),
         "x0": Parameter("x0", "m", 0.0, "initial wound length (0 <= x0 <= l)", low=0.0,
                         low_open=False, role="initial"),
-        "v0": Parameter("v0", "m/s", 0.0, "initial winding speed", role="initial"),
+        # bounded by the speed of light: the model is Newtonian, and near |v0| ~ 1e150 m/s
+        # (v0^2 close to the double range) IDAS was seen never to return
+        "v0": Parameter("v0", "m/s", 0.0, "initial winding speed", role="initial",
+                        low=-SPEED_OF_LIGHT, high=SPEED_OF_LIGHT),
     }
     out = {}
     for name, value in defaults.items():
