@@ -13,7 +13,9 @@ from winchocp.cli import main
 from winchocp.errors import InfeasibleError, ParameterError
 from winchocp.models import get_model
 from winchocp.simulate import simulate
-from winchocp.threshold import _Solve, kernel, threshold
+from winchocp.threshold import threshold
+from winchocp.threshold_kernel import kernel
+from winchocp.threshold_solve import _Solve
 
 G = 9.81
 
