@@ -65,6 +65,12 @@ IPOPT_OPTIONS = {
     # MUMPS' automatic column permutation/scaling (7) stalls for minutes on the square KKT
     # systems of long bang/boundary arcs (>= ~250 intervals per arc); plain scaling is fine
     "ipopt.mumps_permuting_scaling": 0,
+    # MUMPS' ordering: quasi-dense-aware approximate minimum degree (6) instead of the
+    # automatic choice, which picks nested dissection for KKT systems of >= ~300 intervals;
+    # on these banded systems QAMD factors faster at large meshes (see bench_optimize.py,
+    # scaling) and the same below.  (AMF, 2, is a little faster still but loses accuracy
+    # on case 2 'effort' at 673 intervals; turning MUMPS' scaling off costs iterations.)
+    "ipopt.mumps_pivot_order": 6,
     "ipopt.print_level": 0,
     "ipopt.sb": "yes",
     "print_time": False,
