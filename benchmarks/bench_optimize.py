@@ -274,23 +274,38 @@ def _grid_guess(res):
     return f
 
 
-def scaling(sizes):
+SCALING_REPEAT = 3
+
+
+def scaling(sizes, repeat=SCALING_REPEAT):
     """What optimize('ex1', 'time', intervals=n, refine=False) does for each mesh size from
     an empty cache (uniform piecewise-constant mesh; from 200 intervals on started by a
     50-interval solve): wall time (build + solve), NLP build time of the fine mesh, IPOPT
-    time and iterations (all solves), and the re-solve with Mmax 78 after one with 80."""
+    time and iterations (all solves; ``fine_*``: the solve on the n-interval mesh alone, so
+    that its time per iteration is not mixed with the coarse starting solve's), and the
+    re-solve with Mmax 78 after one with 80.  Each number is the minimum of ``repeat``
+    runs, each from an empty cache (iterations are the same in every run)."""
     rows = []
     for n in sizes:
-        collocation.clear_cache()
         kw = dict(intervals=n, refine=False, verify_result=False)
-        wall, res = _timed(lambda: optimize("ex1", "time", **kw))
-        build = max(tr.build_s for tr in collocation._CACHE.values())
-        wall2, res2 = _timed(lambda: optimize("ex1", "time", params={"Mmax": 78.0}, **kw))
-        rows.append(dict(intervals=n, wall_s=wall, build_s=build,
-                         solve_s=res.ipopt_s, iterations=res.iterations,
-                         fine_iterations=res.history[-1]["iterations"], T=res.T,
-                         resolve_wall_s=wall2, resolve_s=res2.ipopt_s,
-                         resolve_iterations=res2.iterations))
+        runs = []
+        for _ in range(repeat):
+            collocation.clear_cache()
+            wall, res = _timed(lambda: optimize("ex1", "time", **kw))
+            build = max(tr.build_s for tr in collocation._CACHE.values())
+            wall2, res2 = _timed(lambda: optimize("ex1", "time", params={"Mmax": 78.0}, **kw))
+            fine = res.history[-1]
+            runs.append(dict(intervals=n, wall_s=wall, build_s=build,
+                             solve_s=res.ipopt_s, iterations=res.iterations,
+                             fine_iterations=fine["iterations"], fine_solve_s=fine["ipopt_s"],
+                             coarse_solve_s=res.ipopt_s - fine["ipopt_s"],
+                             coarse_iterations=res.iterations - fine["iterations"], T=res.T,
+                             resolve_wall_s=wall2, resolve_s=res2.ipopt_s,
+                             resolve_iterations=res2.iterations))
+        row = {k: (min(r[k] for r in runs) if k.endswith("_s") else runs[0][k]) for k in runs[0]}
+        row["fine_per_iteration_s"] = row["fine_solve_s"] / max(row["fine_iterations"], 1)
+        row["repeats"] = repeat
+        rows.append(row)
     return rows
 
 
@@ -359,16 +374,19 @@ def main(argv=None) -> int:
                 print(f"{'':8} winchocp optimize(): switching time {full.switching_times}, "
                       f"verification {full.verification.to_dict()}")
     sizes = [50, 100, 200, 400] + ([] if args.quick else [800])
-    print("\noptimize('ex1', 'time', intervals=n, refine=False) against the mesh size:")
-    print(f"{'intervals':>9} {'wall s':>8} {'build s':>8} {'IPOPT s':>8} {'iters':>6} {'fine':>5} "
-          f"{'re-solve s':>10} {'iters':>6} {'us/iter/interval':>17}")
+    print(f"\noptimize('ex1', 'time', intervals=n, refine=False) against the mesh size "
+          f"(min of {SCALING_REPEAT} runs from an empty cache; 'fine': the n-interval solve alone):")
+    print(f"{'intervals':>9} {'wall s':>8} {'build s':>8} {'IPOPT s':>8} {'iters':>6} "
+          f"{'fine s':>8} {'fine it':>7} {'fine ms/it':>10} {'re-solve s':>10} {'iters':>6} "
+          f"{'us/it/interval':>14}")
     sc = scaling(sizes)
     for row in sc:
-        per = row["solve_s"] / row["iterations"]
+        per = row["fine_per_iteration_s"]
         print(f"{row['intervals']:9d} {row['wall_s']:8.3f} {row['build_s']:8.3f} "
-              f"{row['solve_s']:8.3f} {row['iterations']:6d} {row['fine_iterations']:5d} "
+              f"{row['solve_s']:8.3f} {row['iterations']:6d} {row['fine_solve_s']:8.3f} "
+              f"{row['fine_iterations']:7d} {1e3 * per:10.2f} "
               f"{row['resolve_wall_s']:10.3f} {row['resolve_iterations']:6d} "
-              f"{1e6 * per / row['intervals']:17.1f}")
+              f"{1e6 * per / row['intervals']:14.1f}")
     out["scaling"] = sc
     n0, n1 = sc[0], sc[-1]
     ratio = n1["intervals"] / n0["intervals"]
@@ -376,10 +394,15 @@ def main(argv=None) -> int:
               "wall": (n1["wall_s"] / n0["wall_s"]) / ratio,
               "per_iteration": ((n1["solve_s"] / n1["iterations"])
                                 / (n0["solve_s"] / n0["iterations"])) / ratio,
-              "iterations": n1["iterations"] / n0["iterations"]}
+              "fine_per_iteration": (n1["fine_per_iteration_s"] / n0["fine_per_iteration_s"]) / ratio,
+              "fine_solve": (n1["fine_solve_s"] / n0["fine_solve_s"]) / ratio,
+              "iterations": n1["iterations"] / n0["iterations"],
+              "fine_iterations": n1["fine_iterations"] / n0["fine_iterations"]}
     print(f"growth {n0['intervals']} -> {n1['intervals']} intervals relative to linear: IPOPT "
-          f"time {growth['solve']:.2f}, wall time {growth['wall']:.2f}, time per IPOPT "
-          f"iteration {growth['per_iteration']:.2f}; iterations x{growth['iterations']:.2f}")
+          f"time {growth['solve']:.2f} (fine-mesh solve alone {growth['fine_solve']:.2f}), wall "
+          f"time {growth['wall']:.2f}, time per IPOPT iteration {growth['per_iteration']:.2f} "
+          f"(fine mesh {growth['fine_per_iteration']:.2f}); iterations x{growth['iterations']:.2f} "
+          f"(fine mesh x{growth['fine_iterations']:.2f})")
     out["growth_relative_to_linear"] = growth
     print("\nderivative paths of the NLP, one uniform 'time' solve from the guess: build s, "
           "IPOPT ms per iteration")

@@ -340,13 +340,14 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
         iterations, solve_s = sol_c.iterations, sol_c.solve_s
         history.append(dict(stage="coarse", intervals=sum(a.intervals for a in arcs_c),
                             objective=sol_c.objective, status=sol_c.status,
-                            iterations=sol_c.iterations))
+                            iterations=sol_c.iterations, ipopt_s=sol_c.solve_s))
         if sol_c.success and len(arcs_c) == len(arcs):
             guess, durs = _solution_guess(sol_c, tr_c.tau), [a.duration for a in sol_c.arcs]
     tr, sol = _solve(pr, arcs, fracs, guess, durs, degree)
     iterations, solve_s = iterations + sol.iterations, solve_s + sol.solve_s
     history.append(dict(stage="uniform", intervals=sum(a.intervals for a in arcs),
-                        objective=sol.objective, status=sol.status, iterations=sol.iterations))
+                        objective=sol.objective, status=sol.status, iterations=sol.iterations,
+                        ipopt_s=sol.solve_s))
     if not sol.success:
         _explain_failure(pr, sol, intervals, degree)
     best = (tr, sol, fracs)
@@ -370,7 +371,7 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
             solve_s += sol2.solve_s
             history.append(dict(stage="structured", intervals=sum(a.intervals for a in arcs2),
                                 objective=sol2.objective, status=sol2.status,
-                                iterations=sol2.iterations,
+                                iterations=sol2.iterations, ipopt_s=sol2.solve_s,
                                 arcs=[(a.kind, a.mode) for a in arcs2]))
             if not sol2.success and _bang_bang_junctions(struct):
                 # a bang-bang switch may hide a short S = 0 arc (braking harder than the
@@ -384,7 +385,7 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
                 solve_s += sol3.solve_s
                 history.append(dict(stage="structured", intervals=sum(a.intervals for a in arcs3),
                                     objective=sol3.objective, status=sol3.status,
-                                    iterations=sol3.iterations,
+                                    iterations=sol3.iterations, ipopt_s=sol3.solve_s,
                                     arcs=[(a.kind, a.mode) for a in arcs3]))
                 if sol3.success:
                     arcs2, tr2, sol2, fracs2 = arcs3, tr3, sol3, fracs3
@@ -428,7 +429,7 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
                 refinements += 1
                 history.append(dict(stage=f"refinement {level}", intervals=sum(a.intervals for a in arcs_n),
                                     objective=sol_n.objective, status=sol_n.status,
-                                    iterations=sol_n.iterations))
+                                    iterations=sol_n.iterations, ipopt_s=sol_n.solve_s))
                 if not sol_n.success:
                     message += f"refinement {level} failed ({sol_n.status}); kept the previous mesh. "
                     break
