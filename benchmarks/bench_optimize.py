@@ -274,7 +274,10 @@ def _grid_guess(res):
     return f
 
 
-SCALING_REPEAT = 3
+#: Runs per mesh size in :func:`scaling`: at least this many, more for small meshes (about
+#: SCALING_WORK / n runs), so that every size's minimum is taken over a similar stretch of time.
+SCALING_REPEAT = 5
+SCALING_WORK = 2400
 
 
 def scaling(sizes, repeat=SCALING_REPEAT):
@@ -283,28 +286,35 @@ def scaling(sizes, repeat=SCALING_REPEAT):
     50-interval solve): wall time (build + solve), NLP build time of the fine mesh, IPOPT
     time and iterations (all solves; ``fine_*``: the solve on the n-interval mesh alone, so
     that its time per iteration is not mixed with the coarse starting solve's), and the
-    re-solve with Mmax 78 after one with 80.  Each number is the minimum of ``repeat``
-    runs, each from an empty cache (iterations are the same in every run)."""
-    rows = []
-    for n in sizes:
-        kw = dict(intervals=n, refine=False, verify_result=False)
-        runs = []
-        for _ in range(repeat):
+    re-solve with Mmax 78 after one with 80.  Each time is the minimum over
+    max(``repeat``, SCALING_WORK // n) runs, each from an empty cache, the sizes taken in
+    turn round by round so that a noisy stretch of the machine does not hit one size only
+    (iterations are the same in every run)."""
+    counts = {n: max(repeat, SCALING_WORK // n) for n in sizes}
+    runs = {n: [] for n in sizes}
+    for rnd in range(max(counts.values())):
+        for n in sizes:
+            if rnd >= counts[n]:
+                continue
+            kw = dict(intervals=n, refine=False, verify_result=False)
             collocation.clear_cache()
             wall, res = _timed(lambda: optimize("ex1", "time", **kw))
             build = max(tr.build_s for tr in collocation._CACHE.values())
             wall2, res2 = _timed(lambda: optimize("ex1", "time", params={"Mmax": 78.0}, **kw))
             fine = res.history[-1]
-            runs.append(dict(intervals=n, wall_s=wall, build_s=build,
-                             solve_s=res.ipopt_s, iterations=res.iterations,
-                             fine_iterations=fine["iterations"], fine_solve_s=fine["ipopt_s"],
-                             coarse_solve_s=res.ipopt_s - fine["ipopt_s"],
-                             coarse_iterations=res.iterations - fine["iterations"], T=res.T,
-                             resolve_wall_s=wall2, resolve_s=res2.ipopt_s,
-                             resolve_iterations=res2.iterations))
-        row = {k: (min(r[k] for r in runs) if k.endswith("_s") else runs[0][k]) for k in runs[0]}
+            runs[n].append(dict(intervals=n, wall_s=wall, build_s=build,
+                                solve_s=res.ipopt_s, iterations=res.iterations,
+                                fine_iterations=fine["iterations"], fine_solve_s=fine["ipopt_s"],
+                                coarse_solve_s=res.ipopt_s - fine["ipopt_s"],
+                                coarse_iterations=res.iterations - fine["iterations"], T=res.T,
+                                resolve_wall_s=wall2, resolve_s=res2.ipopt_s,
+                                resolve_iterations=res2.iterations))
+    rows = []
+    for n in sizes:
+        rs = runs[n]
+        row = {k: (min(r[k] for r in rs) if k.endswith("_s") else rs[0][k]) for k in rs[0]}
         row["fine_per_iteration_s"] = row["fine_solve_s"] / max(row["fine_iterations"], 1)
-        row["repeats"] = repeat
+        row["repeats"] = len(rs)
         rows.append(row)
     return rows
 
@@ -375,7 +385,8 @@ def main(argv=None) -> int:
                       f"verification {full.verification.to_dict()}")
     sizes = [50, 100, 200, 400] + ([] if args.quick else [800])
     print(f"\noptimize('ex1', 'time', intervals=n, refine=False) against the mesh size "
-          f"(min of {SCALING_REPEAT} runs from an empty cache; 'fine': the n-interval solve alone):")
+          f"(min of max({SCALING_REPEAT}, {SCALING_WORK}/n) runs, each from an empty cache; "
+          f"'fine': the n-interval solve alone):")
     print(f"{'intervals':>9} {'wall s':>8} {'build s':>8} {'IPOPT s':>8} {'iters':>6} "
           f"{'fine s':>8} {'fine it':>7} {'fine ms/it':>10} {'re-solve s':>10} {'iters':>6} "
           f"{'us/it/interval':>14}")
