@@ -390,3 +390,17 @@ def test_integration_error_carries_partial_result(method):
     assert method.upper() in str(err)
     tr = simulate("ex1", method=method, rtol=1e-17, atol=1e-30, raise_on_failure=False)
     assert tr.status == "failed" and not tr.success
+
+
+def test_packed_trajectories_round_trip():
+    """What a worker sends back (a few concatenated arrays) unpacks to equal Trajectories."""
+    from winchocp.results.trajectory import pack_trajectories, unpack_trajectories
+    runs = simulate_many("ex2", [{}, {"M": 30, "x0": 60}, {"M": 1e300}], method="cvodes")
+    back = unpack_trajectories(pack_trajectories(runs))
+    for a, b in zip(runs, back):
+        _same(a, b, tol=0.0)
+        assert a.report() == b.report() and sorted(a.extra) == sorted(b.extra)
+        for k in a.extra:
+            np.testing.assert_array_equal(a.extra[k], b.extra[k])
+        np.testing.assert_array_equal(a.mode, b.mode)
+    assert unpack_trajectories(pack_trajectories([])) == []

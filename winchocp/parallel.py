@@ -44,21 +44,23 @@ def chunks(items: Sequence, count: int) -> list[list]:
     return out
 
 
-def parallel_map(function: Callable, items: Sequence, workers: int | Callable) -> list:
-    """``[function(chunk) for chunk in ...]`` flattened, the chunks on ``workers`` processes.
+def parallel_map(function: Callable, items: Sequence, workers: int | Callable,
+                 unpack: Callable = list) -> list:
+    """``function`` on chunks of ``items`` on ``workers`` processes, results flattened.
 
-    ``function`` takes a list of items and returns a list of results of the same length
-    (a module-level function or a ``functools.partial`` of one, so that it pickles).  With
-    a callable ``workers`` the chunks are handed to it; with an int, few items or one
-    worker, everything runs here.
+    ``function`` takes a list of items and returns its results for them in a form that
+    ``unpack`` turns into a list of the same length (a compact form travels back from a
+    worker faster); it must pickle (a module-level function or a ``functools.partial`` of
+    one).  With a callable ``workers`` the chunks are handed to it; with an int, few items
+    or one worker, everything runs here.
     """
     if callable(workers):
         parts = chunks(items, max(1, min(len(items), os.cpu_count() or 1)))
-        return [r for part in workers(function, parts) for r in part]
+        return [r for part in workers(function, parts) for r in unpack(part)]
     count = min(workers, len(items) // MIN_RUNS_PER_WORKER)
     if count <= 1:
-        return list(function(list(items)))
+        return unpack(function(list(items)))
     methods = multiprocessing.get_all_start_methods()
     context = multiprocessing.get_context("fork" if "fork" in methods else None)
     with ProcessPoolExecutor(max_workers=count, mp_context=context) as pool:
-        return [r for part in pool.map(function, chunks(items, count)) for r in part]
+        return [r for part in pool.map(function, chunks(items, count)) for r in unpack(part)]

@@ -22,7 +22,8 @@ from .fastcall import buffered
 from .integrators import METHODS, integrator, pointwise, run_batch
 from .models import DAE, get_model
 from .parallel import parallel_map, worker_count
-from .results.trajectory import EventRecord, SolverStats, Trajectory
+from .results.trajectory import (EventRecord, SolverStats, Trajectory, pack_trajectories,
+                                 unpack_trajectories)
 
 _MIN_SCAN = 200  # events are found on the output grid: never coarser than t_end / 200
 _STRETCHES = 1  # per t_end; past a terminal event the integrator runs on harmlessly (x clamped)
@@ -159,7 +160,7 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
                 integrator(model.dae(dict(key)), method, rtol, atol, n)
         job = functools.partial(_serial_batch, case, method=method, t_end=t_end, rtol=rtol, atol=atol,
                                 torque=torque, n_points=n_points)
-        return parallel_map(job, list(param_sets), workers)
+        return parallel_map(job, list(param_sets), workers, unpack=unpack_trajectories)
     runs, groups = [], {}
     for values, options in resolved:
         dae = model.dae(options)
@@ -179,9 +180,9 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
     return [done[id(r)] for r in runs]
 
 
-def _serial_batch(case, param_sets, **settings) -> list[Trajectory]:
-    """One worker's share of a parallel :func:`simulate_many`."""
-    return simulate_many(case, param_sets, workers=1, **settings)
+def _serial_batch(case, param_sets, **settings) -> tuple:
+    """One worker's share of a parallel :func:`simulate_many`, packed for the way back."""
+    return pack_trajectories(simulate_many(case, param_sets, workers=1, **settings))
 
 
 def _grid_size(n_points: int) -> int:

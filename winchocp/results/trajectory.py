@@ -132,3 +132,37 @@ class Trajectory(ResultMixin):
         if self.energy_balance_error is not None:
             lines.append(f"  energy balance error = {self.energy_balance_error:.2e} J")
         return "\n".join(lines)
+
+
+_ARRAY_FIELDS = ("t", "x", "v", "S", "omega", "r", "ms", "mb", "a", "taut", "mode")
+
+
+def pack_trajectories(trajectories: list[Trajectory]) -> tuple:
+    """Many Trajectories as a few concatenated arrays plus per-run metadata: what a worker
+    process sends back (pickling ~15 small arrays per run costs more than the run)."""
+    sizes = [tr.t.size for tr in trajectories]
+    arrays = {k: np.concatenate([getattr(tr, k) for tr in trajectories]) for k in _ARRAY_FIELDS} if sizes else {}
+    keys = sorted({k for tr in trajectories for k in tr.extra})
+    extra = {k: np.concatenate([tr.extra.get(k, np.full(tr.t.size, np.nan)) for tr in trajectories])
+             for k in keys}
+    meta = [(tr.case, tr.method, tr.params, tr.options, tr.events, tr.status, tr.message,
+             tr.max_alg_residual, tr.energy_balance_error, tr.stats, tr.rtol, tr.atol, tuple(tr.extra))
+            for tr in trajectories]
+    return sizes, arrays, extra, meta
+
+
+def unpack_trajectories(packed: tuple) -> list[Trajectory]:
+    """The inverse of :func:`pack_trajectories` (arrays are views of the shared buffers)."""
+    sizes, arrays, extra, meta = packed
+    out, start = [], 0
+    for size, (case, method, params, options, events, status, message, alg, energy, stats,
+               rtol, atol, names) in zip(sizes, meta):
+        sl = slice(start, start + size)
+        start += size
+        out.append(Trajectory(case=case, method=method, params=params, options=options,
+                              **{k: arrays[k][sl] for k in _ARRAY_FIELDS}, events=events,
+                              status=status, message=message, max_alg_residual=alg,
+                              energy_balance_error=energy, stats=stats, rtol=rtol, atol=atol,
+                              extra={k: extra[k][sl] for k in names}))
+    return out
+
