@@ -17,23 +17,32 @@ _MAX_BUFFERS = 256
 
 
 class Buffered:
-    """A dense CasADi Function called through its buffer API.
+    """A CasADi Function with dense inputs, called through its buffer API.
 
     ``Buffered(f)(*inputs)``: each input is an array of the input's shape (or broadcastable
-    to it, or a flat vector for a vector input); returns the outputs as 2-D numpy arrays (copies).  A failed evaluation raises
+    to it, or a flat vector for a vector input); returns the outputs as dense 2-D numpy arrays
+    (copies; structural zeros of a sparse output filled in).  A failed evaluation raises
     RuntimeError, as a normal call does.  One buffer per thread (the buffer is the memory).
     """
 
     def __init__(self, f: ca.Function):
         sparse = [f.name_in(i) for i in range(f.n_in()) if not f.sparsity_in(i).is_dense()]
-        sparse += [f.name_out(i) for i in range(f.n_out()) if not f.sparsity_out(i).is_dense()]
         if sparse:
-            raise ValueError(f"Buffered needs dense inputs and outputs; {f.name()} has sparse {sparse}")
+            raise ValueError(f"Buffered needs dense inputs; {f.name()} has sparse {sparse}")
         self.f = f
         self.buffer, self.trigger = f.buffer()
         self.args = [np.zeros((f.size2_in(i), f.size1_in(i))) for i in range(f.n_in())]
-        self.res = [np.zeros((f.size2_out(i), f.size1_out(i))) for i in range(f.n_out())]
-        for i, a in enumerate(self.args):  # C-order (cols, rows) = CasADi's column-major
+        self.res, self.scatter = [], []
+        for i in range(f.n_out()):
+            sp = f.sparsity_out(i)
+            if sp.is_dense():  # C-order (cols, rows) = CasADi's column-major
+                self.res.append(np.zeros((sp.size2(), sp.size1())))
+                self.scatter.append(None)
+            else:  # the nonzeros, scattered into a dense array on the way out
+                self.res.append(np.zeros(sp.nnz()))
+                rows, cols = sp.get_triplet()
+                self.scatter.append((sp.shape, np.array(rows, dtype=int), np.array(cols, dtype=int)))
+        for i, a in enumerate(self.args):
             self.buffer.set_arg(i, memoryview(a))
         for i, r in enumerate(self.res):
             self.buffer.set_res(i, memoryview(r))
@@ -46,10 +55,16 @@ class Buffered:
         self.trigger()
         if self.buffer.ret():  # a Map over threads reports a failed column here, not by raising
             raise RuntimeError(f"Evaluation of {self.f.name()} failed")
-        return [r.T.copy() for r in self.res]
+        return [r.T.copy() if sc is None else _dense(r, *sc) for r, sc in zip(self.res, self.scatter)]
 
     def stats(self) -> dict:
         return self.buffer.stats()
+
+
+def _dense(nonzeros: np.ndarray, shape: tuple, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    out = np.zeros(shape)
+    out[rows, cols] = nonzeros
+    return out
 
 
 def buffered(f: ca.Function) -> Buffered:

@@ -14,6 +14,7 @@ import casadi as ca
 import numpy as np
 
 from .collocation import Solution, dae_functions
+from .fastcall import buffered
 from .integrators import captured_stderr
 
 VERIFY_SUBSTEPS = 8
@@ -101,6 +102,11 @@ def verify(pr, sol: Solution, degree: int, substeps: int = VERIFY_SUBSTEPS) -> d
     the end of the arc is moved to where the re-simulated state crosses the mode guard.
     """
     ex = _explicit(pr.case, pr.option_key)
+    ex_call = buffered(ex)
+
+    def explicit(t, x, p) -> np.ndarray:
+        """The explicit-form outputs at one point, as a flat array."""
+        return ex_call(t, x, p)[0].ravel()
     Mb = bound_torque(pr, sol)
     xk = np.array([pr.values["x0"], pr.values["v0"]], float)
     t_now = 0.0
@@ -131,31 +137,27 @@ def verify(pr, sol: Solution, degree: int, substeps: int = VERIFY_SUBSTEPS) -> d
             return out
 
     def _span(arc, t0, dur, x_start, M_val, pts, kind, tol):
-        I = _integrator(pr.case, pr.option_key, kind, pts, tol)
+        I = buffered(_integrator(pr.case, pr.option_key, kind, pts, tol))  # outputs: xf, zf, ...
         M_start = M_val[0] if kind == "linear" else M_val
         p = np.asarray(pr.model.p_vector(dict(pr.values, M=float(M_start)), arc.mode), float)
-        S0 = float(np.asarray(ex(t0, x_start, p)).ravel()[1])
+        S0 = float(explicit(t0, x_start, p)[1])
         if kind == "linear":
-            res = I(x0=x_start, z0=S0,
-                    p=np.concatenate([np.delete(p, i_M), [M_val[0], M_val[1], t0, dur]]))
+            res = I(x_start, S0, np.concatenate([np.delete(p, i_M), [M_val[0], M_val[1], t0, dur]]))
             M = M_val[0] + (M_val[1] - M_val[0]) * np.linspace(0.0, 1.0, pts + 1)
         elif arc.algebraic_control:
             # consistent torque: S/ms (taut) or a (speed) is affine in M
             row = 0 if kind == "taut" else 5
             goal = pr.margin if kind == "taut" else 0.0
-            e0 = np.asarray(ex(t0, x_start, p_full(pr, 0.0, arc.mode)[:, 0])).ravel()
-            e1 = np.asarray(ex(t0, x_start, p_full(pr, 1.0, arc.mode)[:, 0])).ravel()
+            e0 = explicit(t0, x_start, p_full(pr, 0.0, arc.mode)[:, 0])
+            e1 = explicit(t0, x_start, p_full(pr, 1.0, arc.mode)[:, 0])
             M_c = (goal - e0[row]) / (e1[row] - e0[row])
             S_c = e0[1] + M_c * (e1[1] - e0[1])
-            res = I(x0=x_start, z0=[S_c, M_c],
-                    p=np.concatenate([np.delete(p, i_M), [t0, dur, pr.margin]]))
-            Z = np.asarray(res["zf"])
-            M = Z[1]
+            res = I(x_start, np.array([S_c, M_c]), np.concatenate([np.delete(p, i_M), [t0, dur, pr.margin]]))
+            M = res[1][1]
         else:
-            res = I(x0=x_start, z0=S0, p=np.concatenate([p, [t0, dur]]))
+            res = I(x_start, S0, np.concatenate([p, [t0, dur]]))
             M = np.full(pts + 1, float(M_val))
-        X = np.asarray(res["xf"])
-        return t0 + dur * np.linspace(0.0, 1.0, pts + 1), X, M
+        return t0 + dur * np.linspace(0.0, 1.0, pts + 1), res[0], M
 
     with captured_stderr():    # SUNDIALS' messages (of spans retried at a looser tolerance)
         for ia, a in enumerate(sol.arcs):
@@ -176,7 +178,7 @@ def verify(pr, sol: Solution, degree: int, substeps: int = VERIFY_SUBSTEPS) -> d
                 if j == len(pieces) - 1 and mode_change:
                     # the model switches mode where the guard vanishes: move the arc end there
                     for _ in range(8):
-                        E = np.asarray(ex(tg[-1], X[:, -1], p_full(pr, M[-1], arc.mode)[:, 0])).ravel()
+                        E = explicit(tg[-1], X[:, -1], p_full(pr, M[-1], arc.mode)[:, 0])
                         gval, gdot = E[2], E[3] * X[1, -1] + E[4] * E[5]
                         if abs(gval) < 1e-13 * max(1.0, pr.values["l"]) or gdot == 0.0:
                             break
