@@ -268,8 +268,9 @@ def _check_final_time(pr: Problem, intervals: int, degree: int) -> None:
     infeasible NLP costs IPOPT its whole iteration budget)."""
     if pr.target == pr.values["x0"] and pr.values["v0"] == 0.0:
         return
-    # a coarse uniform mesh overestimates the minimum time: T above it is feasible
-    T_est = _min_time(pr, min(intervals, 30), degree, refine=False)
+    # a coarse uniform mesh overestimates the minimum time: T above it is feasible (10
+    # intervals: case 1 estimates 3.363 s for 3.334 s, at a third of the cost of 30)
+    T_est = _min_time(pr, min(intervals, 10), degree, refine=False)
     if T_est is not None and pr.T >= T_est:
         return
     T_min = _min_time(pr, intervals, degree, refine=True)
