@@ -404,3 +404,11 @@ def test_packed_trajectories_round_trip():
             np.testing.assert_array_equal(a.extra[k], b.extra[k])
         np.testing.assert_array_equal(a.mode, b.mode)
     assert unpack_trajectories(pack_trajectories([])) == []
+
+
+def test_simulate_many_takes_an_iterator():
+    sets = [{"M": 50.0 + k} for k in range(70)]
+    expected = [tr.t_final for tr in simulate_many("ex1", sets, method="cvodes")]
+    for workers in (1, 2):
+        got = simulate_many("ex1", iter(sets), method="cvodes", workers=workers)
+        assert [tr.t_final for tr in got] == expected

@@ -30,7 +30,7 @@ def worker_count(workers: Any) -> int | Callable:
     allowed = "an integer >= 1, -1 (every core) or a map-like callable"
     if isinstance(workers, bool) or not isinstance(workers, int) or not (workers >= 1 or workers == -1):
         raise ParameterError("workers", f"{workers!r} is not a worker count", allowed)
-    return os.cpu_count() or 1 if workers == -1 else workers
+    return (os.cpu_count() or 1) if workers == -1 else workers
 
 
 def chunks(items: Sequence, count: int) -> list[list]:

@@ -151,6 +151,7 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
         raise ParameterError("n_points", f"{n_points!r} is not an integer >= 2", "an integer >= 2")
     if isinstance(param_sets, Mapping):
         raise ParameterError("param_sets", "expected a sequence of parameter mappings", "[{...}, ...]")
+    param_sets = list(param_sets)  # read once (it may be an iterator)
 
     resolved = [model.resolve(params) for params in param_sets]  # bad input raises here
     workers = worker_count(workers)
@@ -160,7 +161,7 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
                 integrator(model.dae(dict(key)), method, rtol, atol, n)
         job = functools.partial(_serial_batch, case, method=method, t_end=t_end, rtol=rtol, atol=atol,
                                 torque=torque, n_points=n_points)
-        return parallel_map(job, list(param_sets), workers, unpack=unpack_trajectories)
+        return parallel_map(job, param_sets, workers, unpack=unpack_trajectories)
     runs, groups = [], {}
     for values, options in resolved:
         dae = model.dae(options)
