@@ -370,3 +370,16 @@ def test_integrator_failure_is_an_integration_error():
         assert "t =" in str(err) and err.result is not None and err.result.t.size > 1
     else:
         assert tr.status == "fully_wound"
+
+
+def test_errors_pickle():
+    """Errors raised in a worker process travel back to the parent intact."""
+    import pickle
+    from winchocp.errors import InfeasibleError, IntegrationError
+    for err in (ParameterError("M", "is negative", "M > 0"), InfeasibleError("T", "too short"),
+                IntegrationError("IDAS failed", 1.5, None)):
+        back = pickle.loads(pickle.dumps(err))
+        assert type(back) is type(err) and str(back) == str(err)
+        assert getattr(back, "name", None) == getattr(err, "name", None)
+        assert getattr(back, "t", None) == getattr(err, "t", None)
+

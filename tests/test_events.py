@@ -301,3 +301,17 @@ def test_events_do_not_depend_on_the_output_resolution(case, params, n_points):
     tr = simulate(case, params, n_points=n_points)
     tol = max(time_tolerance(case, params, e, rtol=1e-10) for e in ref.events)
     _check_events(tr, ref, tol)
+
+
+def test_hermite_guess_is_the_first_root_of_the_cubic():
+    """With several roots of the interpolant in one grid interval, the first guess is the
+    earliest one (an event is the first crossing), for random cubics with three roots."""
+    from winchocp.events import hermite_root
+    rng = np.random.default_rng(3)
+    for _ in range(500):
+        r = np.sort(rng.uniform(0.0, 1.0, 3))
+        t0, dt = rng.uniform(-5, 5), rng.uniform(0.01, 2.0)
+        h = lambda s: (s - r[0]) * (s - r[1]) * (s - r[2])  # noqa: E731  (h(0) < 0 < h(1))
+        dh = lambda s: (s - r[1]) * (s - r[2]) + (s - r[0]) * (s - r[2]) + (s - r[0]) * (s - r[1])  # noqa: E731
+        guess = hermite_root([t0], [t0 + dt], [h(0.0)], [h(1.0)], [dh(0.0) / dt], [dh(1.0) / dt])[0]
+        assert guess == pytest.approx(t0 + r[0] * dt, abs=1e-9 * dt + 1e-12)

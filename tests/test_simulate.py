@@ -412,3 +412,33 @@ def test_simulate_many_takes_an_iterator():
     for workers in (1, 2):
         got = simulate_many("ex1", iter(sets), method="cvodes", workers=workers)
         assert [tr.t_final for tr in got] == expected
+
+
+def test_overflowing_equations_fail_at_once_with_idas():
+    """g = 1e150 makes S ~ 1e151 N: IDACalcIC was seen never to return on such input, so
+    IDAS is not called and the run fails with the reason."""
+    tr = simulate("ex1", {"g": 1e150}, method="idas", raise_on_failure=False)
+    assert tr.status == "failed" and "overflows" in tr.message and tr.t_final == 0.0
+
+
+def _child_has_fresh_sink(_) -> bool:
+    from winchocp import integrators
+    return integrators._STDERR_SINK is None
+
+
+def test_worker_failure_messages_equal_serial():
+    """Each forked worker captures SUNDIALS' messages in its own sink: one inherited from
+    the parent shares its file offset, and outside pytest's own capture 20 of 43 failure
+    messages came back mixed up.  Checked directly (a forked child starts without the
+    parent's sink) and on the messages."""
+    import multiprocessing
+    from winchocp import integrators
+    sets = [{"M": 1e300} if k % 3 == 0 else {"M": 50.0 + k * 0.01} for k in range(128)]
+    simulate("ex1", {"M": 1e300}, method="cvodes", raise_on_failure=False)
+    assert integrators._STDERR_SINK is not None
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        assert pool.map(_child_has_fresh_sink, [0]) == [True]
+    parallel = simulate_many("ex1", sets, method="cvodes", workers=4)
+    serial = simulate_many("ex1", sets, method="cvodes")
+    assert sum(tr.status == "failed" for tr in serial) == 43
+    assert [a.message for a in serial] == [b.message for b in parallel]

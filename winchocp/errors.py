@@ -22,11 +22,15 @@ class ParameterError(WinchError, ValueError):
 
     def __init__(self, name: str, message: str, allowed: str = ""):
         self.name = name
+        self.message = message
         self.allowed = allowed
         text = f"{name}: {message}"
         if allowed:
             text += f" (allowed: {allowed})"
         super().__init__(text)
+
+    def __reduce__(self):  # picklable, e.g. raised in a worker process
+        return type(self), (self.name, self.message, self.allowed)
 
 
 class InfeasibleError(WinchError, ValueError):
@@ -34,7 +38,11 @@ class InfeasibleError(WinchError, ValueError):
 
     def __init__(self, name: str, message: str):
         self.name = name
+        self.message = message
         super().__init__(f"{name}: {message}")
+
+    def __reduce__(self):
+        return type(self), (self.name, self.message)
 
 
 class IntegrationError(WinchError, RuntimeError):
@@ -44,6 +52,9 @@ class IntegrationError(WinchError, RuntimeError):
         self.t = t
         self.result = result
         super().__init__(message)
+
+    def __reduce__(self):
+        return type(self), (self.args[0], self.t, self.result)
 
 
 def unknown_name(kind: str, name: str, known: Iterable[str]) -> ParameterError:

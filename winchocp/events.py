@@ -78,39 +78,40 @@ def _cubic_peak(h0: float, h1: float, b0: float, b1: float) -> float:
     A = 2 * h0 + b0 - 2 * h1 + b1  # h(s) = ((A s + B) s + C) s + h0
     B = -3 * h0 - 2 * b0 + 3 * h1 - b1
     C = b0
-    if A != 0:
-        disc = B * B - 3 * A * C
-        if disc < 0:
-            return math.nan
-        root = math.sqrt(disc)
-        stationary = ((-B + root) / (3 * A), (-B - root) / (3 * A))
-    else:
-        stationary = (-C / (2 * B),) if B != 0 else ()
     best, top = math.nan, -math.inf
-    for s in stationary:
-        if 0 < s < 1:
-            val = ((A * s + B) * s + C) * s + h0
-            if val >= 0 and val > top:
-                best, top = s, val
+    for s in _stationary_points(A, B, C):
+        val = ((A * s + B) * s + C) * s + h0
+        if val >= 0 and val > top:
+            best, top = s, val
     return best
 
 
 def hermite_root(t0, t1, h0, h1, d0, d1, iterations: int = 60) -> np.ndarray:
-    """Root in (t0, t1) of the cubic Hermite interpolant of h (h0 < 0 <= h1): a first guess
-    that the integrator-backed Newton iteration then finishes.  Newton on the cubic,
-    safeguarded by its bracket (bisection where a step would leave it)."""
+    """First root in (t0, t1) of the cubic Hermite interpolant of h (h0 < 0 <= h1): a first
+    guess that the integrator-backed Newton iteration then finishes.  The cubic is split at
+    its stationary points; on the first piece where it reaches 0 it is monotone, and Newton,
+    safeguarded by the piece's bracket (bisection where a step would leave it), finds it."""
     out = np.empty(len(t0))
     for k, (ta, tb, a0, a1, da, db) in enumerate(zip(np.asarray(t0).tolist(), np.asarray(t1).tolist(),
                                                       np.asarray(h0).tolist(), np.asarray(h1).tolist(),
                                                       np.asarray(d0).tolist(), np.asarray(d1).tolist())):
         dt = tb - ta
         b0, b1 = dt * da, dt * db
-        A = 2 * a0 + b0 - 2 * a1 + b1
+        A = 2 * a0 + b0 - 2 * a1 + b1  # h(s) = ((A s + B) s + b0) s + a0
         B = -3 * a0 - 2 * b0 + 3 * a1 - b1
+
+        def cubic(s):
+            return ((A * s + B) * s + b0) * s + a0
+
         lo, hi = 0.0, 1.0
-        s = -a0 / (a1 - a0) if a1 != a0 else 0.5  # secant start
+        for stationary in sorted(_stationary_points(A, B, b0)):
+            if cubic(stationary) >= 0:  # the first root lies before this point
+                hi = stationary
+                break
+            lo = stationary
+        s = 0.5 * (lo + hi)
         for _ in range(iterations):
-            val = ((A * s + B) * s + b0) * s + a0
+            val = cubic(s)
             if val < 0:
                 lo = s
             else:
@@ -125,6 +126,19 @@ def hermite_root(t0, t1, h0, h1, d0, d1, iterations: int = 60) -> np.ndarray:
             s = nxt
         out[k] = ta + s * dt
     return out
+
+
+def _stationary_points(A: float, B: float, C: float) -> list[float]:
+    """Where d/ds ((A s + B) s + C) s = 3 A s^2 + 2 B s + C vanishes inside (0, 1)."""
+    if A != 0:
+        disc = B * B - 3 * A * C
+        if disc < 0:
+            return []
+        root = math.sqrt(disc)
+        cands = [(-B + root) / (3 * A), (-B - root) / (3 * A)]
+    else:
+        cands = [-C / (2 * B)] if B != 0 else []
+    return [s for s in cands if 0 < s < 1]
 
 
 def locate(evaluate: Callable, t_lo: np.ndarray, t_hi: np.ndarray, h_lo: np.ndarray,

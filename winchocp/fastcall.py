@@ -13,7 +13,7 @@ import casadi as ca
 import numpy as np
 
 _BUFFERS: dict[tuple, "Buffered"] = {}
-_MAX_BUFFERS = 256
+_MAX_BUFFERS = 64
 
 
 class Buffered:
@@ -76,3 +76,10 @@ def buffered(f: ca.Function) -> Buffered:
             _BUFFERS.pop(next(iter(_BUFFERS)))
         caller = _BUFFERS[key] = Buffered(f)
     return caller
+
+
+def forget(f: ca.Function) -> None:
+    """Drop the callers of ``f`` (every thread's), e.g. when ``f`` leaves a cache."""
+    for key in [k for k, caller in _BUFFERS.items() if caller.f is f]:
+        del _BUFFERS[key]
+

@@ -15,19 +15,24 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import tempfile
 
 import casadi as ca
 import numpy as np
 
 from .models import DAE
-from .fastcall import buffered
+from .fastcall import buffered, forget
 from .vectorize import evaluate
 
 METHODS = ("idas", "cvodes")
 _CACHE: dict[tuple, ca.Function] = {}
 _MAP_CACHE: dict[tuple, ca.Function] = {}
 _MAP_CACHE_SIZE = 32
+#: |S| (N) beyond which IDAS is not called: squares of such values overflow, and IDACalcIC
+#: was seen to loop forever (case 1 with g ~ 1e150)
+_OVERFLOW = 1e100
+_STAMP = re.compile(r"CasADi - \d{4}-\d\d-\d\d \d\d:\d\d:\d\d")
 _STDERR_SINK = None
 
 
@@ -79,7 +84,7 @@ def mapped(f: ca.Function, batch: int) -> ca.Function:
     key = (id(f), batch)
     if key not in _MAP_CACHE:
         if len(_MAP_CACHE) >= _MAP_CACHE_SIZE:  # batch sizes vary run to run: keep the newest
-            _MAP_CACHE.pop(next(iter(_MAP_CACHE)))
+            forget(_MAP_CACHE.pop(next(iter(_MAP_CACHE))))
         _MAP_CACHE[key] = f.map(batch, "serial")
     return _MAP_CACHE[key]
 
@@ -112,6 +117,9 @@ def run_batch(f: ca.Function, dae: DAE, method: str, x0, p, stats: list | None =
     z0 = consistent_tension(dae, p[-2], x0, p[:-2]) if method == "idas" else None
     errors: list = [None] * batch
     try:
+        if z0 is not None and not np.all(np.abs(z0) < _OVERFLOW):  # NaN fails the test too
+            raise RuntimeError(f"the consistent tension S = {float(np.max(np.abs(z0))):.3g} N at the start of the "
+                               "stretch overflows the equations (IDAS was seen never to return on such input)")
         XW, Z = _call(f, batch, np.vstack([x0, np.zeros((1, batch))]), z0, p, method)
         if batch == 1 and stats is not None and count_steps:
             st = buffered(f).stats()
@@ -159,6 +167,16 @@ def _call(f: ca.Function, batch: int, x0, z0, p, method: str):
     return out[0], (out[zf] if zf else None)
 
 
+def _new_sink_in_child() -> None:
+    """A forked worker must not share the parent's sink (one file offset for all)."""
+    global _STDERR_SINK
+    _STDERR_SINK = None
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_new_sink_in_child)
+
+
 @contextlib.contextmanager
 def captured_stderr():
     """Keep SUNDIALS' C-level messages off the terminal; on failure, add them to the error."""
@@ -189,4 +207,7 @@ def _drain(fd: int) -> str:
     text = os.read(fd, size).decode(errors="replace") if size else ""
     os.lseek(fd, 0, os.SEEK_SET)
     os.ftruncate(fd, 0)
-    return " ".join(text.split())
+    # CasADi's warnings carry a time stamp and repeat once per failed evaluation: keep each
+    # distinct message once
+    parts = _STAMP.split(" ".join(text.split()))
+    return " ".join(dict.fromkeys(p.strip() for p in parts if p.strip()))

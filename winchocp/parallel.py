@@ -51,13 +51,14 @@ def parallel_map(function: Callable, items: Sequence, workers: int | Callable,
     ``function`` takes a list of items and returns its results for them in a form that
     ``unpack`` turns into a list of the same length (a compact form travels back from a
     worker faster); it must pickle (a module-level function or a ``functools.partial`` of
-    one).  With a callable ``workers`` the chunks are handed to it; with an int, few items
-    or one worker, everything runs here.
+    one).  Each chunk has at least :data:`MIN_RUNS_PER_WORKER` items.  A callable
+    ``workers`` is handed the chunks (one per core at most); with an int, few items or one
+    worker, everything runs here.
     """
+    processes = (os.cpu_count() or 1) if callable(workers) else workers
+    count = min(processes, len(items) // MIN_RUNS_PER_WORKER)
     if callable(workers):
-        parts = chunks(items, max(1, min(len(items), os.cpu_count() or 1)))
-        return [r for part in workers(function, parts) for r in unpack(part)]
-    count = min(workers, len(items) // MIN_RUNS_PER_WORKER)
+        return [r for part in workers(function, chunks(items, max(1, count))) for r in unpack(part)]
     if count <= 1:
         return unpack(function(list(items)))
     methods = multiprocessing.get_all_start_methods()
