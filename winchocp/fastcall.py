@@ -42,12 +42,17 @@ class Buffered:
                 self.res.append(np.zeros(sp.nnz()))
                 rows, cols = sp.get_triplet()
                 self.scatter.append((sp.shape, np.array(rows, dtype=int), np.array(cols, dtype=int)))
+        #: inputs that must be given: up to the last one with entries (the rest are empty)
+        self.required = max((i + 1 for i, a in enumerate(self.args) if a.size), default=0)
         for i, a in enumerate(self.args):
             self.buffer.set_arg(i, memoryview(a))
         for i, r in enumerate(self.res):
             self.buffer.set_res(i, memoryview(r))
 
     def __call__(self, *inputs) -> list[np.ndarray]:
+        if not self.required <= len(inputs) <= len(self.args):
+            raise TypeError(f"{self.f.name()} takes {self.required} to {len(self.args)} inputs, "
+                            f"{len(inputs)} given")
         for a, value in zip(self.args, inputs):
             if np.ndim(value) == 1 and a.ndim == 2 and 1 in a.shape:  # a vector for a column or row
                 value = np.reshape(value, a.T.shape)
