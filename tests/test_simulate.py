@@ -442,3 +442,21 @@ def test_worker_failure_messages_equal_serial():
     serial = simulate_many("ex1", sets, method="cvodes")
     assert sum(tr.status == "failed" for tr in serial) == 43
     assert [a.message for a in serial] == [b.message for b in parallel]
+
+
+def test_worker_processes_are_reused_and_replaced_when_killed():
+    """The worker pool outlives a batch; if a worker dies in between, the next batch runs
+    on new workers."""
+    import os
+    import signal
+
+    from winchocp import parallel
+    sets = [{"M": 50.0 + k / 10} for k in range(80)]
+    expected = [tr.t_final for tr in simulate_many("ex1", sets, method="cvodes")]
+    assert [tr.t_final for tr in simulate_many("ex1", sets, method="cvodes", workers=2)] == expected
+    pool = parallel._POOLS[2]
+    assert [tr.t_final for tr in simulate_many("ex1", sets, method="cvodes", workers=2)] == expected
+    assert parallel._POOLS[2] is pool  # reused
+    os.kill(next(iter(pool._processes)), signal.SIGKILL)
+    assert [tr.t_final for tr in simulate_many("ex1", sets, method="cvodes", workers=2)] == expected
+    assert parallel._POOLS[2] is not pool

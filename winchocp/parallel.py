@@ -5,22 +5,26 @@ serial map on this package's integrators, and the CasADi Python bindings keep th
 threads cannot help either.  A batch is therefore split into contiguous chunks, one per
 worker process.  On POSIX the workers are forked: they inherit the integrators already
 built by the parent (copy-on-write), so a worker starts in milliseconds.  Elsewhere they are
-spawned and build their own.
+spawned and build their own.  The workers of a given count stay alive for the next batch
+(and are shut down at exit).
 
 ``workers`` follows scipy's convention (``scipy.optimize.differential_evolution``): an int
 (``-1``: every core), or a map-like callable used as ``workers(function, chunks)``.
 """
 from __future__ import annotations
 
+import atexit
 import multiprocessing
 import os
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Callable, Sequence
 
 from .errors import ParameterError
 
 #: a worker process is worth its start-up cost only with at least this many runs
 MIN_RUNS_PER_WORKER = 32
+_POOLS: dict[int, ProcessPoolExecutor] = {}
 
 
 def worker_count(workers: Any) -> int | Callable:
@@ -61,7 +65,27 @@ def parallel_map(function: Callable, items: Sequence, workers: int | Callable,
         return [r for part in workers(function, chunks(items, max(1, count))) for r in unpack(part)]
     if count <= 1:
         return unpack(function(list(items)))
-    methods = multiprocessing.get_all_start_methods()
-    context = multiprocessing.get_context("fork" if "fork" in methods else None)
-    with ProcessPoolExecutor(max_workers=count, mp_context=context) as pool:
-        return [r for part in pool.map(function, chunks(items, count)) for r in unpack(part)]
+    try:
+        parts = list(_pool(count).map(function, chunks(items, count)))
+    except BrokenProcessPool:  # a worker died (killed, out of memory): once more, new workers
+        _POOLS.pop(count).shutdown(wait=False)
+        parts = list(_pool(count).map(function, chunks(items, count)))
+    return [r for part in parts for r in unpack(part)]
+
+
+def _pool(count: int) -> ProcessPoolExecutor:
+    """The worker processes of this size, started once and reused: their start-up (and, when
+    forked, the copy-on-write faults of their first run) is paid by the first batch only.
+    Workers forked later than a cache entry of the parent build that entry themselves."""
+    if count not in _POOLS:
+        methods = multiprocessing.get_all_start_methods()
+        context = multiprocessing.get_context("fork" if "fork" in methods else None)
+        _POOLS[count] = ProcessPoolExecutor(max_workers=count, mp_context=context)
+    return _POOLS[count]
+
+
+@atexit.register
+def _shutdown() -> None:
+    for pool in _POOLS.values():
+        pool.shutdown(wait=False, cancel_futures=True)
+    _POOLS.clear()

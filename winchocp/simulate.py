@@ -134,7 +134,8 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
 
     Runs that share an option set advance in lockstep, one mapped integrator call per
     stretch.  ``workers`` > 1 (or -1: every core) splits the batch over that many
-    processes (at least 32 runs each; :mod:`winchocp.parallel`); a map-like callable is
+    processes (at least 32 runs each; they stay alive for the next batch:
+    :mod:`winchocp.parallel`); a map-like callable is
     used as ``workers(function, chunks)``.  Returns one :class:`Trajectory` per entry of
     ``param_sets``, in order; the trajectories do not depend on ``workers``, the solver
     statistics of a batch with failures may (a failed mapped call is redone run by run).
