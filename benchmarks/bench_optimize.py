@@ -40,7 +40,7 @@ from scipy.optimize import brentq
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from winchocp import collocation  # noqa: E402
+from winchocp import collocation, ocp_parts  # noqa: E402
 from winchocp.models import get_model  # noqa: E402
 from winchocp.optimize import optimize  # noqa: E402
 
@@ -161,7 +161,7 @@ def run_rockit(objective: str, changed: float):
 # -- plain Opti --------------------------------------------------------------------------------
 def run_opti(objective: str, changed: float):
     t0 = time.perf_counter()
-    C = collocation.radau(DEGREE)[1]     # Lagrange derivative matrix on 0 + Radau points
+    C = ocp_parts.radau(DEGREE)[1]     # Lagrange derivative matrix on 0 + Radau points
     opti = ca.Opti()
     Mmax, Tfix = opti.parameter(), opti.parameter()
     X = opti.variable(2, N * DEGREE + 1)
@@ -233,7 +233,7 @@ def run_winchocp(objective: str, changed: float):
     collocation.clear_cache()
     first, res = _timed(lambda: optimize("ex1", objective, params=params, intervals=N,
                                          degree=DEGREE, refine=False, verify_result=False))
-    arcs = [collocation.Arc(0, N, "free")]
+    arcs = [ocp_parts.Arc(0, N, "free")]
     tr = collocation.transcription("ex1", MODEL.option_key({}), objective, arcs, DEGREE)
     fr = [np.full(N, 1.0 / N)]
     prob = _setup("ex1", objective, {**params, "Mmax": changed}, None).prob()

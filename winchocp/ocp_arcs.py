@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
-from .collocation import Arc, ArcSolution, Solution
+from .ocp_parts import Arc, ArcSolution, Solution
 from .ocp_verify import bound_torque as _bound_torque
 
 if TYPE_CHECKING:

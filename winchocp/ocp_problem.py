@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from .collocation import dae_functions
+from .ocp_parts import dae_functions
 from .errors import InfeasibleError, ParameterError
 from .models import get_model
 

@@ -13,7 +13,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .collocation import Solution, dae_functions
+from .ocp_parts import Solution, dae_functions
 from .fastcall import buffered
 from .integrators import captured_stderr
 

@@ -65,7 +65,8 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from .collocation import Arc, ArcSolution, Solution, lagrange_matrix, transcription
+from .collocation import transcription
+from .ocp_parts import Arc, ArcSolution, Solution, lagrange_matrix
 from .ocp_problem import (DEFAULT_MMAX, DEFAULT_T, OBJECTIVES, OCP_PARAMETERS, Problem, _setup,
                           default_T, ocp_parameters)
 from .ocp_arcs import (CONTROL_KINDS, INTERIOR_KINDS, _arcs_from_structure, _bang_bang_junctions,
