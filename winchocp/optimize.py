@@ -66,13 +66,14 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from .collocation import transcription
-from .ocp_parts import Arc, ArcSolution, Solution, lagrange_matrix
+from .ocp_output import _result
+from .ocp_parts import Arc, ArcSolution, Solution
 from .ocp_problem import (DEFAULT_MMAX, DEFAULT_T, OBJECTIVES, OCP_PARAMETERS, Problem, _setup,
                           default_T, ocp_parameters)
 from .ocp_arcs import (CONTROL_KINDS, INTERIOR_KINDS, _arcs_from_structure, _bang_bang_junctions,
-                       _equidistributed, _labels, _simplify, _structure, _uniform, _with_taut_junctions,
+                       _equidistributed, _simplify, _structure, _uniform, _with_taut_junctions,
                        projection_error)
-from .ocp_verify import bound_torque as _bound_torque, p_full as _p_full, verify
+from .ocp_verify import verify
 from .errors import InfeasibleError, ParameterError
 
 __all__ = ["DEFAULT_MMAX", "DEFAULT_T", "OBJECTIVES", "OCP_PARAMETERS", "default_T", "ocp_parameters",
@@ -506,121 +507,3 @@ def _explain_failure(pr: Problem, sol: Solution, intervals: int, degree: int) ->
         raise InfeasibleError("Mmax", f"no torque profile with |M| <= {pr.Mmax:g} N m reaches "
                               f"x = {pr.target:g} m at rest under the constraints (IPOPT: "
                               f"{sol.status})")
-
-
-# ---------------------------------------------------------------------------------------
-# the result
-# ---------------------------------------------------------------------------------------
-def _result(cls, pr, tr, sol, degree, refinements, iterations, wall, ipopt_s, ver, converged,
-            tols, history, message):
-    from .results.optimal import MeshInfo, Verification
-
-    tau = tr.tau
-    d = degree
-    ts, xs, vs, Ss, Ms, modes = [], [], [], [], [], []
-    arcs = []
-    for a in sol.arcs:
-        tn = a.node_times(tau).ravel()
-        X = a.node_states(d).reshape(2, -1)
-        ts.append(tn); xs.append(X[0]); vs.append(X[1]); Ss.append(a.S.ravel()); Ms.append(a.M.ravel())
-        modes.append(np.full(tn.size, a.arc.mode))
-        arcs.append((a.arc.kind, a.arc.mode, float(a.t0), float(a.t_end), a.arc.intervals))
-    t = np.concatenate(ts)
-    x, v, S, M = (np.concatenate(z) for z in (xs, vs, Ss, Ms))
-    mode = np.concatenate(modes)
-    outs = _outputs_at(pr, t, x, v, S, M, mode)
-    switching = [float(arcs[i][3]) for i in range(len(arcs) - 1) if arcs[i][0] != arcs[i + 1][0]]
-    switching = tuple(sorted(switching + _bound_exits(pr, sol, degree)))
-    mode_sw = tuple(float(arcs[i][3]) for i in range(len(arcs) - 1) if arcs[i][1] != arcs[i + 1][1])
-    status = "optimal" if sol.status == "Solve_Succeeded" else sol.status
-    mesh = MeshInfo(intervals=int(sum(a.arc.intervals for a in sol.arcs)), degree=int(degree),
-                    refinements=int(refinements))
-    params = {k: float(val) for k, val in pr.values.items() if k != "M"}
-    params.update(Mmax=pr.Mmax, target=pr.target, taut_margin=pr.margin)
-    if pr.T is not None:
-        params["T"] = pr.T
-    if pr.v_max is not None:
-        params["v_max"] = pr.v_max
-    if pr.dM_max is not None:
-        params["dM_max"] = pr.dM_max
-    verification = Verification(x_error=float(ver["x_error"]), v_error=float(ver["v_error"]),
-                                max_path_violation=float(ver["max_path_violation"]))
-    Mb = _bound_torque(pr, sol)
-    sampler = _Sampler(pr, sol, tau, Mb)
-    return cls(case=pr.case, objective=pr.objective, status=status, T=float(sol.T),
-               objective_value=float(sol.objective), iterations=int(iterations),
-               solve_s=float(wall), ipopt_s=float(ipopt_s), switching_times=switching, mesh=mesh,
-               verification=verification, params=params, options=dict(pr.options),
-               t=t, x=x, v=v, S=S, M=M, omega=outs["omega"], r=outs["r"], taut=outs["taut"],
-               mode=mode, arcs=tuple(arcs), mode_switch_times=mode_sw, converged=bool(converged),
-               tolerances=tols, history=tuple(history), message=message, _sampler=sampler)
-
-
-def _bound_exits(pr: Problem, sol: Solution, degree: int) -> list[float]:
-    """Where the torque of an interior arc leaves (or reaches) its bound: the line through
-    the next three interior interval values, at their midpoints, meets the bound."""
-    Mb = _bound_torque(pr, sol)
-    out = []
-    for a in sol.arcs:
-        if a.arc.kind not in INTERIOR_KINDS or a.n < 4:
-            continue
-        labels = _labels(pr, a, Mb, degree)
-        b = a.breaks
-        mid = 0.5 * (b[:-1] + b[1:])
-        for k in range(a.n - 1):
-            pair = (labels[k], labels[k + 1])
-            if "free" not in pair or pair[0] == pair[1] or not set(pair) <= {"free", "upper", "lower"}:
-                continue
-            bound = Mb if "upper" in pair else -Mb
-            idx = list(range(k + 1, min(k + 4, a.n))) if pair[0] != "free" else list(range(max(k - 2, 0), k + 1))
-            if len(idx) < 2:
-                continue
-            slope, icpt = np.polyfit(mid[idx], a.M[idx, 0], 1)
-            if slope == 0:
-                continue
-            out.append(float(np.clip((bound - icpt) / slope, b[max(k - 1, 0)], b[min(k + 2, a.n)])))
-    return out
-
-
-def _outputs_at(pr: Problem, t, x, v, S, M, mode) -> dict:
-    F = pr.F
-    P = np.vstack([_p_full(pr, M, 0)[:-1], mode[None, :]])
-    out = np.asarray(F.outputs.map(t.size)(t[None, :], np.vstack([x, v]), S[None, :], P))
-    return {name: out[i] for i, name in enumerate(F.names)}
-
-
-class _Sampler:
-    """Evaluates the collocation solution at arbitrary times (see OptimalResult.sample)."""
-
-    def __init__(self, pr: Problem, sol: Solution, tau: np.ndarray, Mb: float):
-        self.pr, self.tau, self.Mb = pr, tau, Mb
-        self.arcs = sol.arcs
-        self.d = tau.size - 1
-
-    def __call__(self, name: str, t: np.ndarray) -> np.ndarray:
-        t = np.atleast_1d(t).astype(float)
-        pr, d = self.pr, self.d
-        x = np.empty(t.size); v = np.empty(t.size); M = np.empty(t.size); mode = np.empty(t.size)
-        T = self.arcs[-1].t_end
-        if np.any(t < -1e-12) or np.any(t > T + 1e-9 * max(1.0, T)):
-            raise ParameterError("t", "outside the optimal trajectory", f"0 <= t <= T = {T:.6g} s")
-        for i, ti in enumerate(t):
-            a = next((a for a in self.arcs if ti <= a.t_end + 1e-14), self.arcs[-1])
-            b = a.breaks
-            k = int(np.clip(np.searchsorted(b, ti, side="right") - 1, 0, a.n - 1))
-            s = (ti - b[k]) / (b[k + 1] - b[k])
-            L = lagrange_matrix(self.tau, np.array([s]))[0]
-            X = a.X[:, k * d: k * d + d + 1]
-            x[i], v[i] = X @ L
-            M[i] = a.M[k] @ L if a.arc.kind not in ("free", "upper", "lower") else a.M[k, 0]
-            mode[i] = a.arc.mode
-        if name in ("x", "v", "M", "mode"):
-            return {"x": x, "v": v, "M": M, "mode": mode}[name]
-        F = pr.F
-        P = np.vstack([_p_full(pr, M, 0)[:-1], mode[None, :]])
-        S = np.asarray(F.tension.map(t.size)(t[None, :], np.vstack([x, v]), 0.0, P)).ravel()
-        if name == "S":
-            return S
-        if name not in F.names:
-            raise ParameterError(name, "unknown output", ", ".join(("x", "v", "M", "S") + F.names))
-        return _outputs_at(pr, t, x, v, S, M, mode)[name]
