@@ -113,7 +113,6 @@ def run_batch(f: ca.Function, dae: DAE, method: str, x0, p, stats: list | None =
     (reading them costs ~30 us, a tenth of a short integration).
     """
     batch = x0.shape[1]
-    n = f.size2_out(0)
     z0 = consistent_tension(dae, p[-2], x0, p[:-2]) if method == "idas" else None
     errors: list = [None] * batch
     try:
@@ -121,11 +120,13 @@ def run_batch(f: ca.Function, dae: DAE, method: str, x0, p, stats: list | None =
             raise RuntimeError(f"the consistent tension S = {float(np.max(np.abs(z0))):.3g} N at the start of the "
                                "stretch overflows the equations (IDAS was seen never to return on such input)")
         XW, Z = _call(f, batch, np.vstack([x0, np.zeros((1, batch))]), z0, p, method)
+        n = XW.shape[1] // batch
         if batch == 1 and stats is not None and count_steps:
             st = buffered(f).stats()
             for key, name in (("steps", "nsteps"), ("rhs_evals", "nfevals"), ("jac_evals", "nlinsetups")):
                 stats[0][key] += int(st.get(name, 0))
     except RuntimeError as err:
+        n = f.size2_out(0)  # (a SWIG call: ~10 us)
         if batch == 1:
             errors[0] = err
             XW, Z = np.full((3, n), np.nan), np.full((1, n), np.nan)

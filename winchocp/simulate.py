@@ -188,6 +188,14 @@ def _serial_batch(case, param_sets, **settings) -> tuple:
     return pack_trajectories(simulate_many(case, param_sets, workers=1, **settings))
 
 
+@functools.lru_cache(maxsize=16)
+def _unit_grid(n: int) -> np.ndarray:
+    """The output grid of a stretch in scaled time, 0 .. 1 (n intervals); read-only."""
+    tau = np.linspace(0.0, 1.0, n + 1)
+    tau.flags.writeable = False
+    return tau
+
+
 def _grid_size(n_points: int) -> int:
     """Output intervals per stretch: events are found on this grid."""
     return max(_MIN_SCAN, int(math.ceil(n_points / _STRETCHES)))
@@ -209,7 +217,7 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
     directions = np.array([e.direction for e in dae.events], dtype=float)
     terminal = np.array([e.action == "terminal" for e in dae.events])
     every = np.array([e.action == "continue" for e in dae.events])
-    tau = np.linspace(0.0, 1.0, n + 1)
+    tau = _unit_grid(n)
     while True:
         act = [r for r in runs if r.status is None]
         if not act:
