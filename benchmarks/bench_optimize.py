@@ -324,10 +324,11 @@ def derivative_paths(sizes):
     :class:`~winchocp.collocation.Transcription` (``assembled``: mapped SX derivatives of one
     interval, the default; ``sx``: the NLP expanded to SX; ``mx``: CasADi's AD of the mapped
     MX graph), solved from the simulated guess: build time, IPOPT time per iteration."""
-    from winchocp.optimize import _phase_split, _setup, _simulated_guess, _uniform
+    from winchocp.ocp_guess import simulated_guess
+    from winchocp.optimize import _phase_split, _setup, _uniform
 
     pr = _setup("ex1", "time", None, None)
-    guess = _simulated_guess(pr)
+    guess = simulated_guess(pr)
     rows = []
     for n in sizes:
         arcs, durs = _phase_split(pr, guess, n, "free")

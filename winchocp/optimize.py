@@ -60,7 +60,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -73,6 +73,7 @@ from .ocp_problem import (DEFAULT_MMAX, DEFAULT_T, OBJECTIVES, OCP_PARAMETERS, P
 from .ocp_arcs import (CONTROL_KINDS, INTERIOR_KINDS, _arcs_from_structure, _bang_bang_junctions,
                        _equidistributed, _simplify, _structure, _uniform, _with_taut_junctions,
                        projection_error)
+from .ocp_guess import Guess, simulated_guess, solution_guess
 from .ocp_verify import verify
 from .errors import InfeasibleError, ParameterError
 
@@ -94,94 +95,6 @@ SEQUENCE_INTERVALS = 50
 #: ``control`` argument -> arc kind of interior arcs.
 
 
-# ---------------------------------------------------------------------------------------
-# initial guess from a simulation
-# ---------------------------------------------------------------------------------------
-@dataclass
-class _Guess:
-    t: np.ndarray
-    x: np.ndarray
-    v: np.ndarray
-    S: np.ndarray
-    M: np.ndarray
-    phase_ends: list     # end time of each mode phase
-
-    def __call__(self, t):
-        t = np.clip(np.asarray(t, float), self.t[0], self.t[-1])
-        return tuple(np.interp(t, self.t, arr) for arr in (self.x, self.v, self.S, self.M))
-
-
-def _simulated_guess(pr: Problem) -> _Guess:
-    """A constant torque that reaches the target, simulated with IDAS; stretched to T."""
-    from .simulate import simulate
-
-    x0, target, l = pr.values["x0"], pr.target, pr.values["l"]
-    up = target >= x0
-    t_end = 4.0 * pr.model.t_end
-    candidates = ([pr.M_hold + f * (pr.Mmax - pr.M_hold) for f in (0.5, 0.8, 1.0)] if up
-                  else [0.5 * pr.M_hold, 0.0])
-    for Mg in candidates:
-        try:
-            traj = simulate(pr.case, pr.model_params(M=Mg), t_end=t_end, rtol=1e-8, atol=1e-10)
-        except Exception:   # noqa: BLE001 - a failed guess falls back to the next torque
-            continue
-        xs = traj.x
-        hit = np.nonzero(xs >= target - 1e-12)[0] if up else np.nonzero(xs <= target + 1e-12)[0]
-        if hit.size == 0 and not (up and target >= l and traj.status == "fully_wound"):
-            continue
-        k = int(hit[0]) if hit.size else xs.size - 1
-        if k == 0:
-            continue
-        # cut where x reaches the target
-        x1, x2 = xs[k - 1], xs[k]
-        s = 1.0 if x2 == x1 else (target - x1) / (x2 - x1)
-        t_hit = traj.t[k - 1] + s * (traj.t[k] - traj.t[k - 1])
-        sl = slice(0, k)
-        t = np.append(traj.t[sl], t_hit)
-        arrs = [np.append(a[sl], a[k - 1] + s * (a[k] - a[k - 1])) for a in (traj.x, traj.v, traj.S)]
-        mode = np.append(traj.mode[sl], traj.mode[k - 1])
-        M = np.full(t.size, Mg)
-        break
-    else:
-        T0 = pr.T or 5.0
-        t = np.linspace(0.0, T0, 50)
-        xg = x0 + (target - x0) * t / T0
-        vg = np.full_like(t, (target - x0) / T0)
-        F = pr.F
-        S = np.array([float(F.tension(ti, [xi, vi], 0.0, pr.model.p_vector(dict(pr.values, M=pr.M_hold), pr.modes[0])))
-                      for ti, xi, vi in zip(t, xg, vg)])
-        arrs = [xg, vg, S]
-        mode = np.full(t.size, pr.modes[0])
-        M = np.full(t.size, pr.M_hold)
-    x, v, S = arrs
-    ends = []
-    for m in pr.modes[:-1]:
-        idx = np.nonzero(mode != m)[0]
-        ends.append(float(t[idx[0]]) if idx.size else float(t[-1]) * (len(ends) + 1) / len(pr.modes))
-    ends.append(float(t[-1]))
-    if pr.T is not None:   # stretch the hoist to the fixed final time
-        c = t[-1] / pr.T
-        t = t / c
-        v = v * c
-        ends = [e / c for e in ends]
-    return _Guess(t, x, v, S, M, ends)
-
-
-def _solution_guess(sol: Solution, tau: np.ndarray) -> _Guess:
-    """Interpolant of a previous solution over all its nodes."""
-    ts, xs, vs, Ss, Ms = [], [], [], [], []
-    d = tau.size - 1
-    for a in sol.arcs:
-        tn = a.node_times(tau)
-        X = a.node_states(d)
-        ts.append(tn.ravel()); xs.append(X[0].ravel()); vs.append(X[1].ravel())
-        Ss.append(a.S.ravel()); Ms.append(a.M.ravel())
-    t = np.concatenate(ts)
-    order = np.argsort(t, kind="stable")
-    return _Guess(t[order], *(np.concatenate(z)[order] for z in (xs, vs, Ss, Ms)),
-                  [a.t_end for a in sol.arcs])
-
-
 def _solve(pr: Problem, arcs, fracs, guess: Callable, durations, degree, warm: Solution | None = None):
     tr = transcription(pr.case, pr.option_key, pr.objective, arcs, degree, pr.dM_max is not None)
     prob = pr.prob()
@@ -197,7 +110,7 @@ def _solve(pr: Problem, arcs, fracs, guess: Callable, durations, degree, warm: S
     return tr, sol
 
 
-def _phase_split(pr: Problem, guess: _Guess, intervals: int, kind: str) -> tuple[list[Arc], list[float]]:
+def _phase_split(pr: Problem, guess: Guess, intervals: int, kind: str) -> tuple[list[Arc], list[float]]:
     ends = guess.phase_ends
     starts = [0.0] + ends[:-1]
     durs = [max(e - s, 1e-3) for s, e in zip(starts, ends)]
@@ -329,159 +242,175 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     pr = _setup(case, objective, params, bounds)
     if pr.T is not None:
         _check_final_time(pr, int(intervals), degree)
-    guess = _simulated_guess(pr)
-    kind = CONTROL_KINDS[control]
-    arcs, durs = _phase_split(pr, guess, int(intervals), kind)
-    fracs = _uniform(arcs)
-    iterations, solve_s, history = 0, 0.0, []
-    fine = transcription(pr.case, pr.option_key, pr.objective, arcs, degree, pr.dM_max is not None)
-    if intervals >= SEQUENCE_FROM and fine.restart_point(pr.prob()) is None:
-        # grid sequencing: a coarse uniform solve starts the fine one (IPOPT's iterations
-        # then stay nearly flat in the mesh size); not needed where the fine NLP restarts
-        arcs_c, durs_c = _phase_split(pr, guess, SEQUENCE_INTERVALS, kind)
-        tr_c, sol_c = _solve(pr, arcs_c, _uniform(arcs_c), guess, durs_c, degree)
-        iterations, solve_s = sol_c.iterations, sol_c.solve_s
-        history.append(dict(stage="coarse", intervals=sum(a.intervals for a in arcs_c),
-                            objective=sol_c.objective, status=sol_c.status,
-                            iterations=sol_c.iterations, ipopt_s=sol_c.solve_s))
-        if sol_c.success and len(arcs_c) == len(arcs):
-            guess, durs = _solution_guess(sol_c, tr_c.tau), [a.duration for a in sol_c.arcs]
-    tr, sol = _solve(pr, arcs, fracs, guess, durs, degree)
-    iterations, solve_s = iterations + sol.iterations, solve_s + sol.solve_s
-    history.append(dict(stage="uniform", intervals=sum(a.intervals for a in arcs),
-                        objective=sol.objective, status=sol.status, iterations=sol.iterations,
-                        ipopt_s=sol.solve_s))
-    if not sol.success:
-        _explain_failure(pr, sol, intervals, degree)
-    best = (tr, sol, fracs)
-    refinements = 0
-    converged = not refine
-    message = ""
-    ver = None
-    if refine and sol.success:
-        struct = _simplify(_structure(pr, sol, degree)) if pr.dM_max is None else None
-        if struct is not None and any(kind != "free" for _m, kind, *_ in struct):
-            arcs2 = _arcs_from_structure(struct, control)
-            durs2 = [t1 - t0 for _m, _k, t0, t1, _n in struct]
-            fracs2 = _uniform(arcs2)
-            g2 = _solution_guess(sol, tr.tau)
-            # free arcs: mesh equidistributed for the torque variation of the first solve
-            for i, (mode, kind, t0, t1, n) in enumerate(struct):
-                if kind == "free":
-                    fracs2[i] = _free_fracs_from(sol, t0, t1, arcs2[i].intervals)
-            tr2, sol2 = _solve(pr, arcs2, fracs2, g2, durs2, degree, warm=sol)
-            iterations += sol2.iterations
-            solve_s += sol2.solve_s
-            history.append(dict(stage="structured", intervals=sum(a.intervals for a in arcs2),
-                                objective=sol2.objective, status=sol2.status,
-                                iterations=sol2.iterations, ipopt_s=sol2.solve_s,
-                                arcs=[(a.kind, a.mode) for a in arcs2]))
-            if not sol2.success and _bang_bang_junctions(struct):
-                # a bang-bang switch may hide a short S = 0 arc (braking harder than the
-                # hanging rope can follow): try the structure with it
-                struct3 = _with_taut_junctions(struct)
-                arcs3 = _arcs_from_structure(struct3, control)
-                fracs3 = _uniform(arcs3)
-                tr3, sol3 = _solve(pr, arcs3, fracs3, g2, [t1 - t0 for _m, _k, t0, t1, _n in struct3],
-                                   degree, warm=sol)
-                iterations += sol3.iterations
-                solve_s += sol3.solve_s
-                history.append(dict(stage="structured", intervals=sum(a.intervals for a in arcs3),
-                                    objective=sol3.objective, status=sol3.status,
-                                    iterations=sol3.iterations, ipopt_s=sol3.solve_s,
-                                    arcs=[(a.kind, a.mode) for a in arcs3]))
-                if sol3.success:
-                    arcs2, tr2, sol2, fracs2 = arcs3, tr3, sol3, fracs3
-            if sol2.success:
-                best = (tr2, sol2, fracs2)
-            else:
-                message = (f"the structured re-solve ({'-'.join(a.kind for a in arcs2)}) failed "
-                           f"({sol2.status}); the first mesh was refined instead. ")
-        tr_c, sol_c, fr_c = best
-        prev = None
-        # effort with piecewise-constant torques: the next mesh is the one predicted to
-        # meet tol (the error functional of projection_error), not the doubled one
-        predictive = pr.objective == "effort" and _order(sol_c, degree, pr.objective) == 2
-        calib, est = 1.0, math.inf
-        for level in range(max_refinements + 1):
-            if level > 0:
-                old = np.array([a.intervals for a in tr_c.arcs])
-                if predictive and est > _objective_tol(tol, sol_c):
-                    counts = _predicted_counts(sol_c, old, calib,
-                                               SAFETY * _objective_tol(tol, sol_c) * abs(sol_c.objective))
-                else:
-                    counts = 2 * old
-                if counts.sum() > max_intervals:
-                    counts = np.floor(counts * max_intervals / counts.sum()).astype(int)
-                    if counts.sum() < 1.2 * old.sum():
-                        message += (f"stopped at {old.sum()} intervals "
-                                    f"(max_intervals = {max_intervals}). ")
-                        break
-                arcs_n = [Arc(a.mode, int(k), a.kind) for a, k in zip(tr_c.arcs, counts)]
-                fr_n = []
-                for a_new, a_sol in zip(arcs_n, sol_c.arcs):
-                    if a_new.kind in INTERIOR_KINDS:
-                        fr_n.append(_equidistributed(a_sol, a_new.intervals))
-                    else:
-                        fr_n.append(np.full(a_new.intervals, 1.0 / a_new.intervals))
-                g_n = _solution_guess(sol_c, tr_c.tau)
-                durs_n = [a.duration for a in sol_c.arcs]
-                tr_n, sol_n = _solve(pr, arcs_n, fr_n, g_n, durs_n, degree, warm=sol_c)
-                iterations += sol_n.iterations
-                solve_s += sol_n.solve_s
-                refinements += 1
-                history.append(dict(stage=f"refinement {level}", intervals=sum(a.intervals for a in arcs_n),
-                                    objective=sol_n.objective, status=sol_n.status,
-                                    iterations=sol_n.iterations, ipopt_s=sol_n.solve_s))
-                if not sol_n.success:
-                    message += f"refinement {level} failed ({sol_n.status}); kept the previous mesh. "
-                    break
-                prev = sol_c
-                tr_c, sol_c, fr_c = tr_n, sol_n, fr_n
-            est = math.inf
-            if prev is not None and predictive:
-                est, calib = _calibrated_estimate(prev, sol_c, calib)
-            elif prev is not None:
-                p = _order(sol_c, degree, pr.objective)
-                r = sum(a.intervals for a in tr_c.arcs) / sum(a.arc.intervals for a in prev.arcs)
-                est = abs(sol_c.objective - prev.objective) / (r**p - 1.0) / max(abs(sol_c.objective), 1e-300)
-            tol_eff = _objective_tol(tol, sol_c)
-            history[-1].update(error_estimate=est)
-            if est > tol_eff:
-                continue
-            # the objective has converged: check the states and path by re-simulation
-            if not verify_result:
-                converged = True
-                break
-            ver_prev, ver = ver, verify(pr, sol_c, degree)
-            history[-1].update(verification=ver)
-            if (ver["x_error"] <= state_tol and ver["v_error"] <= state_tol
-                    and ver["max_path_violation"] <= path_tol):
-                converged = True
-                break
-            worst = max(ver["x_error"] / state_tol, ver["v_error"] / state_tol,
-                        ver["max_path_violation"] / path_tol)
-            if ver_prev is not None:
-                worst_prev = max(ver_prev["x_error"] / state_tol, ver_prev["v_error"] / state_tol,
-                                 ver_prev["max_path_violation"] / path_tol)
-                if worst > 0.5 * worst_prev:
-                    message += ("the re-simulation errors stopped decreasing with the mesh (limited "
-                                "by the integrator and the conditioning of the open-loop hoist). ")
-                    break
-        else:
-            message += (f"mesh tolerances not met after {max_refinements} refinements "
-                        f"(objective error estimate {est:.2g}, tol {_objective_tol(tol, sol_c):g}). ")
-        best = (tr_c, sol_c, fr_c)
+    log = _Log()
+    best = _first_solve(pr, int(intervals), degree, CONTROL_KINDS[control], log)
+    ver, converged, refinements = None, not refine, 0
+    if refine and best[1].success:
+        best = _structured_solve(pr, best, degree, control, log)
+        best, ver, converged, refinements = _refine(pr, best, degree, tol, state_tol, path_tol,
+                                                    max_refinements, max_intervals, verify_result, log)
     tr_f, sol_f, _ = best
     if verify_result and ver is None:
         ver = verify(pr, sol_f, degree)
     if ver is None:
         ver = dict(x_error=math.nan, v_error=math.nan, max_path_violation=math.nan)
     wall = time.perf_counter() - t_start
-    return _result(OptimalResult, pr, tr_f, sol_f, degree, refinements, iterations, wall, solve_s, ver,
-                   converged, dict(tol=_objective_tol(tol, sol_f), state_tol=state_tol,
-                                   path_tol=path_tol), history,
-                   message.strip())
+    return _result(OptimalResult, pr, tr_f, sol_f, degree, refinements, log.iterations, wall,
+                   log.solve_s, ver, converged, dict(tol=_objective_tol(tol, sol_f), state_tol=state_tol,
+                                                     path_tol=path_tol), log.history,
+                   log.message.strip())
+
+
+@dataclass
+class _Log:
+    """What the stages of one :func:`optimize` call add up to: IPOPT's iterations and time,
+    one history entry per solve, and the message."""
+    iterations: int = 0
+    solve_s: float = 0.0
+    history: list = field(default_factory=list)
+    message: str = ""
+
+    def record(self, stage: str, mesh, sol: Solution, **extra) -> None:
+        """Add one solve on ``mesh`` (its arcs) to the log."""
+        self.iterations += sol.iterations
+        self.solve_s += sol.solve_s
+        self.history.append(dict(stage=stage, intervals=sum(a.intervals for a in mesh),
+                                 objective=sol.objective, status=sol.status,
+                                 iterations=sol.iterations, ipopt_s=sol.solve_s, **extra))
+
+
+def _first_solve(pr: Problem, intervals: int, degree: int, kind: str, log: _Log) -> tuple:
+    """Steps 1 and 2 of the method: the simulated guess and the solve on the uniform mesh;
+    returns (transcription, solution, mesh fractions)."""
+    guess = simulated_guess(pr)
+    arcs, durs = _phase_split(pr, guess, intervals, kind)
+    fracs = _uniform(arcs)
+    fine = transcription(pr.case, pr.option_key, pr.objective, arcs, degree, pr.dM_max is not None)
+    if intervals >= SEQUENCE_FROM and fine.restart_point(pr.prob()) is None:
+        # grid sequencing: a coarse uniform solve starts the fine one (IPOPT's iterations
+        # then stay nearly flat in the mesh size); not needed where the fine NLP restarts
+        arcs_c, durs_c = _phase_split(pr, guess, SEQUENCE_INTERVALS, kind)
+        tr_c, sol_c = _solve(pr, arcs_c, _uniform(arcs_c), guess, durs_c, degree)
+        log.record("coarse", arcs_c, sol_c)
+        if sol_c.success and len(arcs_c) == len(arcs):
+            guess, durs = solution_guess(sol_c, tr_c.tau), [a.duration for a in sol_c.arcs]
+    tr, sol = _solve(pr, arcs, fracs, guess, durs, degree)
+    log.record("uniform", arcs, sol)
+    if not sol.success:
+        _explain_failure(pr, sol, intervals, degree)
+    return tr, sol, fracs
+
+
+def _structured_solve(pr: Problem, first: tuple, degree: int, control: str, log: _Log) -> tuple:
+    """Step 3: the re-solve with the arc structure read from the first solution, switching
+    times free.  Returns the best (transcription, solution, fractions) so far."""
+    tr, sol, _ = first
+    struct = _simplify(_structure(pr, sol, degree)) if pr.dM_max is None else None
+    if struct is None or all(kind == "free" for _m, kind, *_ in struct):
+        return first
+    arcs2 = _arcs_from_structure(struct, control)
+    durs2 = [t1 - t0 for _m, _k, t0, t1, _n in struct]
+    fracs2 = _uniform(arcs2)
+    g2 = solution_guess(sol, tr.tau)
+    # free arcs: mesh equidistributed for the torque variation of the first solve
+    for i, (mode, kind, t0, t1, n) in enumerate(struct):
+        if kind == "free":
+            fracs2[i] = _free_fracs_from(sol, t0, t1, arcs2[i].intervals)
+    tr2, sol2 = _solve(pr, arcs2, fracs2, g2, durs2, degree, warm=sol)
+    log.record("structured", arcs2, sol2, arcs=[(a.kind, a.mode) for a in arcs2])
+    if not sol2.success and _bang_bang_junctions(struct):
+        # a bang-bang switch may hide a short S = 0 arc (braking harder than the hanging
+        # rope can follow): try the structure with it
+        struct3 = _with_taut_junctions(struct)
+        arcs3 = _arcs_from_structure(struct3, control)
+        fracs3 = _uniform(arcs3)
+        tr3, sol3 = _solve(pr, arcs3, fracs3, g2, [t1 - t0 for _m, _k, t0, t1, _n in struct3],
+                           degree, warm=sol)
+        log.record("structured", arcs3, sol3, arcs=[(a.kind, a.mode) for a in arcs3])
+        if sol3.success:
+            arcs2, tr2, sol2, fracs2 = arcs3, tr3, sol3, fracs3
+    if sol2.success:
+        return tr2, sol2, fracs2
+    log.message += (f"the structured re-solve ({'-'.join(a.kind for a in arcs2)}) failed "
+                    f"({sol2.status}); the first mesh was refined instead. ")
+    return first
+
+
+def _refine(pr: Problem, best: tuple, degree: int, tol, state_tol: float, path_tol: float,
+            max_refinements: int, max_intervals: int, verify_result: bool, log: _Log) -> tuple:
+    """Step 4: refine the arc meshes of ``best`` until the objective has converged and the
+    re-simulation passes (see :func:`optimize`).  Returns (best, verification or None,
+    converged, refinements)."""
+    tr_c, sol_c, fr_c = best
+    prev, ver = None, None
+    converged, refinements = False, 0
+    # effort with piecewise-constant torques: the next mesh is the one predicted to meet
+    # tol (the error functional of projection_error), not the doubled one
+    predictive = pr.objective == "effort" and _order(sol_c, degree, pr.objective) == 2
+    calib, est = 1.0, math.inf
+    for level in range(max_refinements + 1):
+        if level > 0:
+            old = np.array([a.intervals for a in tr_c.arcs])
+            if predictive and est > _objective_tol(tol, sol_c):
+                counts = _predicted_counts(sol_c, old, calib,
+                                           SAFETY * _objective_tol(tol, sol_c) * abs(sol_c.objective))
+            else:
+                counts = 2 * old
+            if counts.sum() > max_intervals:
+                counts = np.floor(counts * max_intervals / counts.sum()).astype(int)
+                if counts.sum() < 1.2 * old.sum():
+                    log.message += f"stopped at {old.sum()} intervals (max_intervals = {max_intervals}). "
+                    break
+            arcs_n = [Arc(a.mode, int(k), a.kind) for a, k in zip(tr_c.arcs, counts)]
+            fr_n = []
+            for a_new, a_sol in zip(arcs_n, sol_c.arcs):
+                if a_new.kind in INTERIOR_KINDS:
+                    fr_n.append(_equidistributed(a_sol, a_new.intervals))
+                else:
+                    fr_n.append(np.full(a_new.intervals, 1.0 / a_new.intervals))
+            g_n = solution_guess(sol_c, tr_c.tau)
+            durs_n = [a.duration for a in sol_c.arcs]
+            tr_n, sol_n = _solve(pr, arcs_n, fr_n, g_n, durs_n, degree, warm=sol_c)
+            log.record(f"refinement {level}", arcs_n, sol_n)
+            refinements += 1
+            if not sol_n.success:
+                log.message += f"refinement {level} failed ({sol_n.status}); kept the previous mesh. "
+                break
+            prev = sol_c
+            tr_c, sol_c, fr_c = tr_n, sol_n, fr_n
+        est = math.inf
+        if prev is not None and predictive:
+            est, calib = _calibrated_estimate(prev, sol_c, calib)
+        elif prev is not None:
+            p = _order(sol_c, degree, pr.objective)
+            r = sum(a.intervals for a in tr_c.arcs) / sum(a.arc.intervals for a in prev.arcs)
+            est = abs(sol_c.objective - prev.objective) / (r**p - 1.0) / max(abs(sol_c.objective), 1e-300)
+        log.history[-1].update(error_estimate=est)
+        if est > _objective_tol(tol, sol_c):
+            continue
+        # the objective has converged: check the states and path by re-simulation
+        if not verify_result:
+            converged = True
+            break
+        ver_prev, ver = ver, verify(pr, sol_c, degree)
+        log.history[-1].update(verification=ver)
+        if (ver["x_error"] <= state_tol and ver["v_error"] <= state_tol
+                and ver["max_path_violation"] <= path_tol):
+            converged = True
+            break
+        worst = max(ver["x_error"] / state_tol, ver["v_error"] / state_tol,
+                    ver["max_path_violation"] / path_tol)
+        if ver_prev is not None:
+            worst_prev = max(ver_prev["x_error"] / state_tol, ver_prev["v_error"] / state_tol,
+                             ver_prev["max_path_violation"] / path_tol)
+            if worst > 0.5 * worst_prev:
+                log.message += ("the re-simulation errors stopped decreasing with the mesh (limited "
+                                "by the integrator and the conditioning of the open-loop hoist). ")
+                break
+    else:
+        log.message += (f"mesh tolerances not met after {max_refinements} refinements "
+                        f"(objective error estimate {est:.2g}, tol {_objective_tol(tol, sol_c):g}). ")
+    return (tr_c, sol_c, fr_c), ver, converged, refinements
 
 
 def _free_fracs_from(sol: Solution, t0: float, t1: float, n: int) -> np.ndarray:
