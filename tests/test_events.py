@@ -315,3 +315,45 @@ def test_hermite_guess_is_the_first_root_of_the_cubic():
         dh = lambda s: (s - r[1]) * (s - r[2]) + (s - r[0]) * (s - r[2]) + (s - r[0]) * (s - r[1])  # noqa: E731
         guess = hermite_root([t0], [t0 + dt], [h(0.0)], [h(1.0)], [dh(0.0) / dt], [dh(1.0) / dt])[0]
         assert guess == pytest.approx(t0 + r[0] * dt, abs=1e-9 * dt + 1e-12)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_a_long_t_end_keeps_the_output_grid_and_the_events(method):
+    """The output grid is laid per span of the case's default t_end, not spread over t_end:
+    before, ex1 with t_end = 1000 s returned 5 points for its 9.9 s run, and ex4 with r0 =
+    0.01 m just above its threshold torque (t_end = 400 s, outputs 1 s apart) ran past x = l
+    to x = 5697 m with status t_end: a hidden-excursion candidate of 'slack' in the first
+    output interval, not confirmed, hid the later sign change of 'fully_wound'."""
+    tr = simulate("ex1", method=method, t_end=1000.0)
+    assert tr.status == "fully_wound"
+    assert tr.t_final == pytest.approx(R.case1_wound_time(), abs=1e-7)
+    assert tr.t.size >= 190  # ~400 points per 20 s, as with the default t_end
+    params = {"r0": 0.01, "M": 13.8437951475 * 1.001}
+    ref = R.cached("ex4", params, t_end=400.0)
+    assert ref.names() == ["drum_reversed", "fully_wound"]
+    tr = simulate("ex4", params, method=method, t_end=400.0, rtol=RTOL, atol=ATOL)
+    assert tr.x.max() <= 20.0 + 1e-9
+    tol = max(time_tolerance("ex4", params, e) for e in ref.events)
+    _check_events(tr, ref, tol)
+
+
+def test_a_crossing_is_located_past_an_unconfirmed_hidden_excursion():
+    """The stretch is cut at the first sign change of a stopping event; a hidden excursion
+    (hint s, to be confirmed by integration) before it must not end the search."""
+    from types import SimpleNamespace
+    from winchocp.simulate import _stop_column
+    events = [SimpleNamespace(action=a) for a in ("terminal", "continue", "terminal")]
+    hits = [(0, 0, 0.3), (2, 1, None), (14, 2, None)]  # slack hint, drum_reversed, fully_wound
+    assert _stop_column(hits, events, 400) == 14
+    assert _stop_column([(0, 0, 0.3)], events, 400) == 400
+    assert _stop_column([(3, 0, None), (14, 2, None)], events, 400) == 3
+
+
+@pytest.mark.parametrize("t_end", [1e-13, 1e-300])
+def test_a_tiny_t_end_is_a_tiny_run(t_end):
+    """t_end below the 1e-12 s snapping of torque breaks recursed without end (RecursionError);
+    at 1e-300 s x stays exactly 0 and that was taken for 'rope_unwound'."""
+    tr = simulate("ex1", t_end=t_end)
+    assert tr.status == "t_end" and tr.t_final == t_end and tr.events == ()
+    c, _ = R.case1_constants()  # x = c t^2 / 2 ~ 1e-28 m: far below atol (1e-12), its bound
+    assert 0.0 <= tr.x[-1] <= 0.5 * c * t_end**2 + 1e-12

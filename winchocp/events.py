@@ -40,9 +40,11 @@ def crossings(guards: np.ndarray, rates: np.ndarray, dt: np.ndarray, directions:
     hb, ha = h[..., :-1], h[..., 1:]
     inc, sup = inclusive.T, suppress.T
     before = hb < 0
-    before[..., 0] |= inc & (h[..., 0] == 0)
+    zero_start = inc & (h[..., 0] == 0)
+    before[..., 0] |= zero_start
     before[..., 0] &= ~sup
     after = ha >= 0
+    after[..., 0] &= ~(zero_start & (ha[..., 0] == 0))  # still exactly at zero: not crossed
     hit = before & after
     hit[..., 0] |= inc & (h[..., 0] > 0)  # already past at the start: happens at once
     # the cubic Hermite interpolant (slopes b = rate dt) cannot exceed

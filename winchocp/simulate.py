@@ -25,8 +25,11 @@ from .parallel import parallel_map, worker_count
 from .results.trajectory import (EventRecord, SolverStats, Trajectory, pack_trajectories,
                                  unpack_trajectories)
 
-_MIN_SCAN = 200  # events are found on the output grid: never coarser than t_end / 200
-_STRETCHES = 1  # per t_end; past a terminal event the integrator runs on harmlessly (x clamped)
+_MIN_SCAN = 200  # events are found on the output grid: never coarser than a stretch / 200
+#: stretches per span, the span being the case's default t_end (or t_end if shorter): a long
+#: t_end does not coarsen the output grid.  Past a terminal event the integrator runs to the
+#: end of its stretch harmlessly (x clamped to the rope).
+_STRETCHES = 1
 
 
 @dataclass
@@ -59,14 +62,15 @@ class _Run:
 
     def span(self, stretch: float) -> float:
         """Length of the next stretch: cut at the next torque break and at t_end."""
-        seg = int(np.searchsorted(self.breaks, self.t, side="right") - 1)
-        nxt = self.breaks[seg + 1] if seg + 1 < len(self.breaks) - 1 else self.t_end
-        end = min(self.t + min(stretch, self.max_span), nxt, self.t_end)
-        if end - self.t < 1e-12 * max(1.0, abs(end)):  # land on a break exactly
-            self.t = end
-            return self.span(stretch)
-        self.target = end
-        return end - self.t
+        while True:
+            seg = int(np.searchsorted(self.breaks, self.t, side="right") - 1)
+            nxt = self.breaks[seg + 1] if seg + 1 < len(self.breaks) - 1 else self.t_end
+            end = min(self.t + min(stretch, self.max_span), nxt, self.t_end)
+            if end < self.t_end and end - self.t < 1e-12 * max(1.0, abs(end)):
+                self.t = end  # within round-off of a torque break: land on it exactly
+                continue
+            self.target = end
+            return end - self.t
 
     def keep(self, t, X, W, p, Z=None) -> None:
         """Store output points with the parameter vector ``p`` they were integrated with;
@@ -114,8 +118,8 @@ def simulate(case, params: Mapping[str, Any] | None = None, *, method: str = "id
     ``t_end`` (s) defaults per case.  ``torque=(t_breaks, values)`` replaces the constant
     torque ``M`` by a piecewise-constant one (``values[i]`` on ``[t_breaks[i], t_breaks[i+1])``,
     the last value held; ``t_end`` then defaults to ``t_breaks[-1]``).  ``n_points``: output
-    points per ``t_end``, at least 200 (events are detected on this grid; event points are
-    added).  An integrator failure raises
+    intervals per span of the case's default ``t_end`` (or of ``t_end`` if shorter); values
+    below 200 give 200 (events are detected on this grid; event points are added).  An integrator failure raises
     :class:`~winchocp.errors.IntegrationError` carrying the partial trajectory
     (``raise_on_failure=False`` returns it with status ``failed``).
     """
@@ -210,7 +214,7 @@ def _guards(dae: DAE, t, X, P):
 
 
 def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) -> None:
-    stretch = runs[0].t_end / _STRETCHES
+    stretch = min(runs[0].t_end, model.t_end) / _STRETCHES
     n = _grid_size(n_points)
     f_grid = integrator(dae, method, rtol, atol, n)
     f_step = integrator(dae, method, rtol, atol, 1)
@@ -251,7 +255,7 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
         for i, run_hits in zip(ok, hits):
             # everything up to the grid interval of the first stopping event; which of the
             # events in that interval comes first is known only once they are located
-            j_stop = min((j for j, e, _ in run_hits if dae.events[e].action != "continue"), default=n)
+            j_stop = _stop_column(run_hits, dae.events, n)
             requests += [(i, e, j, s) for j, e, s in run_hits if j <= j_stop]
         located = _locate(dae, method, f_step, act, requests, T, XX, QQ, P, G, D, directions)
         by_run: dict[int, list] = {}
@@ -289,6 +293,13 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
                 r.status, r.message = spec.name, f"{spec.description} at t = {te:.10g} s"
             else:
                 r.mode, r.just_fired = spec.to_mode, {e}
+
+
+def _stop_column(run_hits: list, events, n: int) -> int:
+    """The grid interval of a run's first certain stop: a sign change of a terminal or
+    switching event.  Every crossing up to it is located, hidden excursions included (one
+    that the integration does not confirm must not hide a later sign change)."""
+    return min((j for j, e, s in run_hits if s is None and events[e].action != "continue"), default=n)
 
 
 def _restart_side(g: np.ndarray, directions: np.ndarray, just_fired: set) -> None:
