@@ -137,6 +137,8 @@ def test_alias_accepted_by_simulate():
      "differentiate_inertia"),
     (lambda: get_model("ex2").dae({"flx": "paper"}), "flx", "flux"),
     (lambda: simulate_many("ex1", [{}, {"mm": 3}]), "mm", "m"),
+    # a name that differs only in case is the suggestion
+    (lambda: simulate("ex1", {"MB": 5}), "MB", "Mb"), (lambda: simulate("ex1", {"mb": 5}), "mb", "Mb"),
 ])
 def test_unknown_names_suggest_the_closest(call, name, suggestion):
     with pytest.raises(ParameterError) as info:
@@ -184,6 +186,8 @@ BAD = [
     ("ex1", {}, {"atol": "tiny"}, "atol"),
     ("ex1", {}, {"method": "rk4"}, "method"), ("ex1", {}, {"method": None}, "method"),
     ("ex1", {}, {"n_points": 1}, "n_points"),
+    ("ex1", [("M", 50)], {}, "params"), ("ex1", "M=50", {}, "params"),
+    ("ex1", {}, {"t_end": True}, "t_end"), ("ex1", {}, {"rtol": True}, "rtol"),
 ]
 
 
@@ -196,6 +200,12 @@ def test_bad_input_names_the_parameter(case, params, kwargs, name):
     assert err.name == name
     assert str(err).startswith(f"{name}: ") and "\n" not in str(err)
     assert err.allowed  # says what is allowed
+
+
+def test_option_values_are_not_case_sensitive():
+    assert simulate("ex2", {"flux": "PICKUP"}, method="cvodes").options == {"flux": "pickup"}
+    assert get_model("ex3").resolve({"inertia": "Annulus", "bending": "FALSE"})[1] == {
+        "inertia": "annulus", "bending": False}
 
 
 def test_bad_option_value_lists_the_choices():

@@ -26,7 +26,10 @@ REPORT_FIELDS = {"case", "params", "options", "method", "status", "message", "t_
 
 
 def run(capsys, *argv):
-    rc = main([str(a) for a in argv])
+    try:
+        rc = main([str(a) for a in argv])
+    except SystemExit as exc:  # argparse errors exit through the parser
+        rc = exc.code
     out, err = capsys.readouterr()
     return rc, out, err
 
@@ -161,6 +164,14 @@ def test_unwritable_out_folder_is_exit_2(capsys, tmp_path):
     blocker.write_text("not a folder")
     rc, out, err = run(capsys, "simulate", "ex1", "--t-end", "1", "--out", blocker / "sub")
     assert rc == 2 and len(err.splitlines()) == 1 and "Traceback" not in err
+    # --out itself a file: the argument is named
+    rc, out, err = run(capsys, "simulate", "ex1", "--t-end", "1", "--out", blocker)
+    assert rc == 2 and len(err.splitlines()) == 1 and "--out" in err and "is a file" in err
+    # a target that cannot be written is named, not the temporary file beside it
+    (tmp_path / "o" / "ex1_simulation.json").mkdir(parents=True)
+    rc, out, err = run(capsys, "simulate", "ex1", "--t-end", "1", "--out", tmp_path / "o")
+    assert rc == 2 and len(err.splitlines()) == 1
+    assert "ex1_simulation.json: cannot write here" in err and ".tmp" not in err
 
 
 def test_integration_failure_is_one_line_not_a_traceback(capsys):
@@ -374,6 +385,10 @@ def test_reproduce_malformed_case_file(capsys, tmp_path):
 @pytest.mark.parametrize("text, word", [
     ('figure = "3"\ntitle = "t"\ncase = "ex1"\ncolour = "red"\n[[runs]]\nparams = {}\n', "colour"),
     ('figure = "3"\ntitle = "t"\n[[runs]]\nparams = {}\n', "case"),
+    # checked before any work, naming the file and what is allowed
+    ('figure = "3"\ntitle = "t"\ncase = "ex1"\ny = "xx"\n[[runs]]\nparams = {}\n', "'xx' is not a quantity"),
+    ('figure = "3"\ntitle = "t"\ncase = "ex1"\n[[runs]]\nparams = {M = "abc"}\n', "runs[0].params.M"),
+    ('figure = "3"\ntitle = "t"\ncase = "ex7"\n[[runs]]\nparams = {}\n', "case: unknown case"),
 ])
 def test_reproduce_invalid_case_file_names_file(capsys, tmp_path, text, word):
     folder = tmp_path / "cases"
@@ -385,4 +400,4 @@ def test_reproduce_invalid_case_file_names_file(capsys, tmp_path, text, word):
 
 def test_reproduce_unknown_only(capsys, tmp_path):
     rc, _, err = run(capsys, "reproduce", "--out", tmp_path, "--cases", CASES_DIR, "--only", "fig3")
-    assert rc == 2 and len(err.splitlines()) == 1 and "fig3" in err and "did you mean" in err
+    assert rc == 2 and len(err.splitlines()) == 1 and "fig3" in err and "did you mean 'fig03'" in err

@@ -205,6 +205,26 @@ def test_bad_input_and_infeasible():
         threshold("ex1", max_torque=40.0)
 
 
+@pytest.mark.parametrize("kwargs, name", [
+    ({"max_torque": math.nan}, "max_torque"), ({"max_torque": -5.0}, "max_torque"),
+    ({"max_torque": True}, "max_torque"), ({"grid": 1}, "grid"), ({"grid": 10}, "grid"),
+    ({"params": {"inertia": "paper"}, "options": {"inertia": "annulus"}}, "inertia"),
+    ({"params": {"x0": 20.0}}, "x0"), ({"params": ["gr", 0.02]}, "params"),
+])
+def test_bad_arguments_name_themselves(kwargs, name):
+    with pytest.raises(ParameterError) as info:
+        threshold("ex3", **kwargs)
+    assert info.value.name == name and info.value.allowed
+
+
+def test_unknown_name_does_not_offer_M():
+    """M is the unknown of the computation: the list of allowed names leaves it out."""
+    with pytest.raises(ParameterError) as info:
+        threshold("ex1", {"rr": 1.0})
+    assert "did you mean 'r'" in str(info.value)
+    assert "M" not in info.value.allowed.split(", ")
+
+
 # -- CLI -------------------------------------------------------------------------------------
 def test_cli_threshold_json(capsys):
     assert main(["threshold", "ex4", "--json"]) == 0
@@ -221,11 +241,29 @@ def test_cli_threshold_json(capsys):
                                   ["threshold", "ex9"],
                                   ["threshold", "ex3", "--set", "gr=-1"],
                                   ["sweep", "ex3", "--param", "bending", "--from", "0", "--to", "1", "--num", "2"],
-                                  ["sweep", "ex3", "--param", "gr", "--from", "0.01", "--to", "0.02", "--num", "0"]])
+                                  ["sweep", "ex3", "--param", "gr", "--from", "0.01", "--to", "0.02", "--num", "0"],
+                                  # checked before the first solve (x0 = l at the last value)
+                                  ["sweep", "ex3", "--param", "x0", "--from", "0", "--to", "20", "--num", "3"],
+                                  ["sweep", "ex3", "--param", "gr", "--from", "0.01", "--to", "0.02", "--num", "3",
+                                   "--set", "gr=0.5"],
+                                  ["sweep", "ex3", "--param", "gr", "--from", "0.01", "--to", "0.02",
+                                   "--num", "1000000000"],
+                                  ["threshold", "ex1", "--max-torque", "nan"]])
 def test_cli_bad_input_exit_2(argv, capsys):
     assert main(argv) == 2
-    err = capsys.readouterr().err.strip()
+    out, err = capsys.readouterr()
+    err = err.strip()
     assert len(err.splitlines()) == 1 and "Traceback" not in err
+    assert "M* =" not in err  # nothing was solved before the input was rejected
+
+
+def test_cli_max_torque(capsys):
+    """--max-torque sets the upper end of the search: below m g r = 49.05 N m (case 1) there
+    is no threshold; above it the answer does not depend on it."""
+    assert main(["threshold", "ex1", "--max-torque", "40"]) == 2
+    assert "max_torque = 40" in capsys.readouterr().err
+    assert main(["threshold", "ex1", "--max-torque", "60", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["threshold"] == pytest.approx(20 * 9.81 * 0.25, rel=1e-12)
 
 
 def test_cli_sweep(tmp_path, capsys):

@@ -78,15 +78,43 @@ def load(path: "str | Path") -> FigureSpec:
     if kind == "simulate" and not runs:
         raise ParameterError(str(path), "a simulate figure needs at least one [[runs]] table")
     y = data.get("y", ["x"])
+    y = tuple([y] if isinstance(y, str) else y)
+    x = str(data.get("x", "t"))
+    if kind == "simulate":
+        _check_runs(path, str(data["case"]), runs, (x,) + y)
     return FigureSpec(
         path=path, figure=str(data["figure"]), title=str(data["title"]), case=str(data["case"]),
-        kind=kind, caption=str(data.get("caption", "")), x=str(data.get("x", "t")),
-        y=tuple([y] if isinstance(y, str) else y), ylabel=str(data.get("ylabel", "")),
+        kind=kind, caption=str(data.get("caption", "")), x=x, y=y, ylabel=str(data.get("ylabel", "")),
         styles=tuple(data.get("styles", ("--", "-"))), t_end=data.get("t_end"),
         method=str(data.get("method", "idas")), runs=tuple(runs),
         objective=str(data.get("objective", "time")), params=dict(data.get("params", {})),
         intervals=data.get("intervals"), degree=data.get("degree"),
     )
+
+
+#: quantities of every simulated run besides the model's outputs
+_RUN_SERIES = ("t", "x", "v", "mode", "work")
+
+
+def _check_runs(path: Path, case: str, runs: list, plotted: tuple) -> None:
+    """The case, every run's parameters and the plotted quantities, checked before any work;
+    errors name the file."""
+    from .models import get_model
+
+    try:
+        model = get_model(case)
+    except ParameterError as err:
+        raise ParameterError(f"{path}: case", err.message, err.allowed) from None
+    for i, run in enumerate(runs):
+        try:
+            _, options = model.resolve(run.params)
+        except ParameterError as err:
+            raise ParameterError(f"{path}: runs[{i}].params.{err.name}", err.message, err.allowed) from None
+        known = _RUN_SERIES + model.dae(options).output_names
+        for name in plotted:
+            if not isinstance(name, str) or name not in known:
+                raise ParameterError(f"{path}: x/y", f"{name!r} is not a quantity of a {case} run",
+                                     ", ".join(known))
 
 
 def load_all(folder: "str | Path") -> list[FigureSpec]:

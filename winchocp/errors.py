@@ -6,6 +6,7 @@ carry the partial result they produced.
 """
 from __future__ import annotations
 
+import re
 from difflib import get_close_matches
 from typing import Any, Iterable
 
@@ -57,9 +58,15 @@ class IntegrationError(WinchError, RuntimeError):
         return type(self), (self.args[0], self.t, self.result)
 
 
+def _normal(name: str) -> str:
+    """A name in lower case with the leading zeros of its numbers dropped."""
+    return re.sub(r"(?<!\d)0+(\d)", r"\1", name.lower())
+
+
 def unknown_name(kind: str, name: str, known: Iterable[str]) -> ParameterError:
     """Error for an unknown name, suggesting the closest known one."""
     known = sorted(known)
-    close = get_close_matches(name, known, n=1, cutoff=0.5)
+    same = [k for k in known if _normal(k) == _normal(str(name))]  # MB for Mb, fig3 for fig03
+    close = same[:1] or get_close_matches(str(name), known, n=1, cutoff=0.5)
     hint = f"; did you mean '{close[0]}'?" if close else ""
     return ParameterError(name, f"unknown {kind}{hint}", ", ".join(known))

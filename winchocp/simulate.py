@@ -82,6 +82,8 @@ class _Run:
 
 def _check_setting(name: str, value: Any, low: float, high: float) -> float:
     allowed = f"a number with {low:g} < {name} < {high:g}"
+    if isinstance(value, (bool, np.bool_)):
+        raise ParameterError(name, f"{value!r} is not a number", allowed)
     try:
         value = float(value)
     except (TypeError, ValueError):

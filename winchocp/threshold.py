@@ -37,13 +37,42 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .errors import InfeasibleError, ParameterError
+from .errors import InfeasibleError, ParameterError, unknown_name
 from .models import get_model
 from .results.threshold import ThresholdResult
 from .threshold_kernel import GRID, kernel
 from .threshold_solve import _Solve
 
 REL = 1e-6  #: relative torque offset of the two verification simulations
+
+
+def threshold_inputs(model, params: Mapping[str, Any] | None = None,
+                     options: Mapping[str, Any] | None = None) -> tuple[dict, dict]:
+    """The checked (values, options) of a threshold computation: every name but ``M`` (the
+    unknown), from rest, with rope left to wind; a name in both mappings must agree."""
+    for name, given in (("params", params), ("options", options)):
+        if given is not None and not isinstance(given, Mapping):
+            raise ParameterError(name, f"{type(given).__name__} {given!r} is not a mapping",
+                                 "a mapping of names to values, e.g. {'gr': 0.02}")
+    params, options = dict(params or {}), dict(options or {})
+    for name in set(params) & set(options):
+        if params[name] != options[name]:
+            raise ParameterError(name, f"given as {params[name]!r} in params and {options[name]!r} "
+                                 "in options", "one value")
+    merged = {**params, **options}
+    if "M" in merged:
+        raise ParameterError("M", "is the unknown of the threshold computation and cannot be set",
+                             "any parameter of the case except M")
+    known = [n for n in (*model.parameter_map, *model.option_map) if n != "M"]
+    for name in merged:
+        if name not in known:
+            raise unknown_name(f"parameter or option of case {model.name}", name, known)
+    values, opts = model.resolve(merged)
+    if values["v0"] != 0.0:
+        raise ParameterError("v0", f"{values['v0']!r}: the threshold is defined from rest", "0")
+    if values["x0"] >= values["l"]:
+        raise ParameterError("x0", f"{values['x0']!r}: the rope is already wound", f"0 <= x0 < l = {values['l']:g}")
+    return values, opts
 
 
 def threshold(case, params: Mapping[str, Any] | None = None, options: Mapping[str, Any] | None = None,
@@ -58,6 +87,7 @@ def threshold(case, params: Mapping[str, Any] | None = None, options: Mapping[st
     tolerances; ``htol`` the relative horizon error allowed in the time domain.  The search
     range is [ms(x0) g r(x0), ``max_torque``] (default 100 times the static maximum of the
     gravity torque).  ``verify`` simulates at M*(1 -+ 1e-6) (:func:`winchocp.simulate`).
+    ``grid``: output points of the survey runs that seed Newton (at least 50).
     ``start``, a previous result of the same case, warm-starts Newton (continuation).
 
     Raises :class:`ParameterError` for bad input and :class:`InfeasibleError` when no
@@ -65,19 +95,16 @@ def threshold(case, params: Mapping[str, Any] | None = None, options: Mapping[st
     """
     started = time.perf_counter()
     model = get_model(case)
-    merged = dict(params or {})
-    merged.update(options or {})
-    if "M" in merged:
-        raise ParameterError("M", "is the unknown of the threshold computation and cannot be set",
-                             "any parameter of the case except M")
-    values, opts = model.resolve(merged)
-    if values["v0"] != 0.0:
-        raise ParameterError("v0", f"{values['v0']!r}: the threshold is defined from rest", "0")
-    if values["x0"] >= values["l"]:
-        raise ParameterError("x0", f"{values['x0']!r}: the rope is already wound", f"0 <= x0 < l = {values['l']:g}")
+    values, opts = threshold_inputs(model, params, options)
     for name, val, lo in (("rtol", rtol, 1e-15), ("atol", atol, 0.0), ("htol", htol, 1e-15)):
-        if not (isinstance(val, (int, float)) and lo <= val < 1e-3):
+        if isinstance(val, bool) or not (isinstance(val, (int, float)) and lo <= val < 1e-3):
             raise ParameterError(name, f"{val!r} is out of range", f"a number in [{lo:g}, 1e-3)")
+    if isinstance(grid, bool) or not isinstance(grid, (int, np.integer)) or grid < 50:
+        # the survey finds the minimum of the speed along the run; a handful of points misses it
+        raise ParameterError("grid", f"{grid!r} is not a survey size", "an integer >= 50 (default 401)")
+    if max_torque is not None and (isinstance(max_torque, bool) or not isinstance(max_torque, (int, float))
+                                   or not (math.isfinite(max_torque) and max_torque > 0)):
+        raise ParameterError("max_torque", f"{max_torque!r} is not a torque bound", "a finite number > 0 (N m)")
     K = kernel(model, opts, float(rtol), float(atol), int(grid))
     job = _Solve(K, values, math.inf, float(htol))
     tmax = job.static_max()

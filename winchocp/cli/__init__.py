@@ -12,6 +12,7 @@ import json
 import os
 import sys
 from importlib import import_module
+from pathlib import Path
 from typing import Any, Sequence
 
 from ..errors import IntegrationError, ParameterError, WinchError
@@ -47,6 +48,14 @@ def parse_sets(items: Sequence[str] | None) -> dict[str, Any]:
             except ValueError:
                 out[name] = text
     return out
+
+
+def out_folder(text: str) -> Path:
+    """argparse type of ``--out``: a folder, created when missing; an existing file is an error."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a file, not a folder (a folder is created if missing)")
+    return path
 
 
 def emit_json(obj: Any) -> None:

@@ -5,7 +5,7 @@ import sys
 from pathlib import Path
 
 from ..errors import ParameterError
-from . import add_set_argument, emit_json, parse_sets
+from . import add_set_argument, emit_json, out_folder, parse_sets
 
 
 def register(sub) -> None:
@@ -28,7 +28,7 @@ def register(sub) -> None:
                    help="torque on interior arcs: piecewise constant (default) or continuous "
                    "piecewise linear")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument("--out", type=Path, default=None,
+    p.add_argument("--out", type=out_folder, default=None,
                    help="folder for optimal_CASE_OBJECTIVE.json (with the trajectory) and the "
                    "figure of --plot")
     p.add_argument("--plot", action="store_true",

@@ -6,13 +6,14 @@ import sys
 from pathlib import Path
 
 from ..results.base import jsonable
+from . import out_folder
 
 
 def register(sub) -> None:
     p = sub.add_parser("reproduce", help="regenerate the paper's figures from cases/*.toml",
                        description="Simulate every case file (one per figure), write one PNG "
                        "per figure and a table of the key numbers (event times, final speeds).")
-    p.add_argument("--out", type=Path, required=True, help="output folder for PNGs and tables")
+    p.add_argument("--out", type=out_folder, required=True, help="output folder for PNGs and tables")
     p.add_argument("--cases", type=Path, default=None, help="folder of case files (default: ./cases)")
     p.add_argument("--only", action="append", default=[], metavar="STEM",
                    help="only this case file (name without .toml; repeatable)")

@@ -5,7 +5,7 @@ import json
 import sys
 from pathlib import Path
 
-from . import add_set_argument, emit_json, parse_sets
+from . import add_set_argument, emit_json, out_folder, parse_sets
 
 
 def register(sub) -> None:
@@ -19,7 +19,7 @@ def register(sub) -> None:
     p.add_argument("--rtol", type=float, default=1e-10, help="relative tolerance (default 1e-10)")
     p.add_argument("--atol", type=float, default=1e-12, help="absolute tolerance (default 1e-12)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument("--out", type=Path, default=None, help="write trajectory CSV + JSON into DIR")
+    p.add_argument("--out", type=out_folder, default=None, help="write trajectory CSV + JSON into DIR")
     p.add_argument("--plot", action="store_true", help="write PNG plots (into --out, else .)")
     p.set_defaults(func=run_simulate)
 

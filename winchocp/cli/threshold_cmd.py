@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from ..errors import InfeasibleError, ParameterError
-from . import add_set_argument, emit_json, parse_sets
+from . import add_set_argument, emit_json, out_folder, parse_sets
 
 
 def register(sub) -> None:
@@ -17,6 +17,7 @@ def register(sub) -> None:
                        "every physical parameter, and verify it by simulation at M*(1 -+ 1e-6).")
     p.add_argument("case", help="ex1, ex2, ex3, ex4 (or an alias)")
     add_set_argument(p)
+    _add_max_torque(p)
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.set_defaults(func=run_threshold)
 
@@ -27,16 +28,27 @@ def register(sub) -> None:
     s.add_argument("--param", required=True, help="the parameter to vary, e.g. gr")
     s.add_argument("--from", dest="start", required=True, type=float, help="first value")
     s.add_argument("--to", dest="stop", required=True, type=float, help="last value")
-    s.add_argument("--num", required=True, type=int, help="number of values (>= 1)")
+    s.add_argument("--num", required=True, type=int, help=f"number of values (1 .. {MAX_SWEEP})")
     add_set_argument(s)
-    s.add_argument("--out", type=Path, default=Path("."), help="output folder (default .)")
+    _add_max_torque(s)
+    s.add_argument("--out", type=out_folder, default=Path("."), help="output folder (default .)")
     s.set_defaults(func=run_sweep)
+
+
+#: largest number of values of a sweep (each is a threshold solve)
+MAX_SWEEP = 10_000
+
+
+def _add_max_torque(p) -> None:
+    p.add_argument("--max-torque", type=float, default=None, metavar="M",
+                   help="upper end of the search range, N m (default: 100 times the static "
+                   "maximum of the gravity torque)")
 
 
 def run_threshold(args) -> int:
     from ..threshold import threshold
 
-    res = threshold(args.case, parse_sets(args.sets))
+    res = threshold(args.case, parse_sets(args.sets), max_torque=args.max_torque)
     if args.json:
         emit_json(res.report())
     else:
@@ -44,14 +56,15 @@ def run_threshold(args) -> int:
     return 0 if res.status == "verified" else 1
 
 
-def sweep(case, param: str, values, sets: dict | None = None, progress=None) -> list[dict]:
+def sweep(case, param: str, values, sets: dict | None = None, progress=None,
+          max_torque: float | None = None) -> list[dict]:
     """Thresholds along ``values`` of ``param`` (continuation); one row per value.
 
     A value without a threshold in reach gives a row with ``threshold`` NaN and the reason
     in ``error``; the next solve then starts cold.
     """
     from ..models import get_model
-    from ..threshold import threshold
+    from ..threshold import threshold, threshold_inputs
 
     model = get_model(case)
     sets = dict(sets or {})
@@ -63,13 +76,16 @@ def sweep(case, param: str, values, sets: dict | None = None, progress=None) -> 
 
         raise unknown_name(f"sweep parameter of case {model.name}", param,
                            [n for n in model.parameter_map if n not in ("M", "v0")])
+    if param in sets:
+        raise ParameterError("--set", f"{param} is the swept parameter (--param); it cannot also be set",
+                             f"--from/--to for {param}")
     for v in values:  # all bad input is reported before the first solve
-        model.resolve({**sets, param: v})
+        threshold_inputs(model, {**sets, param: v})
     rows, last = [], None
     for i, v in enumerate(values):
         row = {param: float(v)}
         try:
-            res = threshold(model, {**sets, param: v}, verify=False, start=last)
+            res = threshold(model, {**sets, param: v}, verify=False, start=last, max_torque=max_torque)
             last = res
             row.update(threshold=res.threshold, static_max=res.static_max,
                        static_torque=res.static_torque, method=res.method,
@@ -142,14 +158,15 @@ def run_sweep(args) -> int:
     from ..fileio import write_atomic
     from ..models import get_model
 
-    if args.num < 1:
-        raise ParameterError("--num", f"{args.num} is not a positive count", "an integer >= 1")
+    if not 1 <= args.num <= MAX_SWEEP:
+        raise ParameterError("--num", f"{args.num} is not a number of sweep values", f"an integer in [1, {MAX_SWEEP}]")
     for flag, v in (("--from", args.start), ("--to", args.stop)):
         if not math.isfinite(v):
             raise ParameterError(flag, f"{v!r} is not finite", "a finite number")
     model = get_model(args.case)
     values = np.linspace(args.start, args.stop, args.num)
-    rows = sweep(model, args.param, values, parse_sets(args.sets), progress=_progress)
+    rows = sweep(model, args.param, values, parse_sets(args.sets), progress=_progress,
+                 max_torque=args.max_torque)
     if all(not math.isfinite(r["threshold"]) for r in rows):
         raise InfeasibleError("M", f"no threshold in reach for any {args.param}: {rows[0]['error']}")
     stem = args.out / f"threshold_sweep_{model.name}_{args.param}"

@@ -92,6 +92,8 @@ class Option:
         for choice in self.choices:
             if value == choice and type(value) is type(choice):
                 return choice
+            if isinstance(value, str) and isinstance(choice, str) and value.strip().lower() == choice.lower():
+                return choice  # names of choices are not case-sensitive (as true/false)
         raise ParameterError(self.name, f"{value!r} is not a valid choice", self.allowed)
 
 
@@ -215,6 +217,9 @@ class Model:
         ``extra`` maps further accepted names (e.g. an optimal-control bound) to checkers;
         those values are returned in ``values`` too.  Unknown names raise with a suggestion.
         """
+        if params is not None and not isinstance(params, Mapping):
+            raise ParameterError("params", f"{type(params).__name__} {params!r} is not a mapping",
+                                 "a mapping of parameter and option names to values, e.g. {'M': 50}")
         values = {p.name: p.default for p in self.parameters}
         options = {o.name: o.default for o in self.options}
         extra = dict(extra or {})

@@ -114,7 +114,7 @@ class Trajectory(ResultMixin):
         buf = io.StringIO()
         buf.write(",".join(CSV_COLUMNS + tuple(extra)) + "\n")
         cols = [getattr(self, c) for c in CSV_COLUMNS] + [self.extra[k] for k in extra]
-        np.savetxt(buf, np.column_stack(cols), delimiter=",", fmt="%.12g")
+        np.savetxt(buf, np.column_stack(cols), delimiter=",", fmt="%.17g")  # every digit, as in the JSON
         return buf.getvalue()
 
     def summary(self) -> str:
