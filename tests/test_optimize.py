@@ -130,10 +130,50 @@ def test_time_with_speed_bound_has_a_cruise_arc():
     _check_verified(res)
 
 
+@pytest.mark.parametrize("v_max", [0.5, 1.0])
+def test_time_with_a_low_speed_bound(v_max):
+    """With v_max = 0.5 m/s the acceleration to the bound takes 0.10 s and the braking
+    0.05 s of a 40 s hoist, shorter than one interval of the first mesh: they were read as
+    part of the speed arc, whose structured re-solve failed, and the result was 2.3e-5 off
+    (v_max = 0.5) or an IDAS traceback (v_max = 1).  They are arcs of their own now, found
+    by a second reading of the structure."""
+    T_ref = reference_time_vmax(v_max)
+    res = optimize("ex1", "time", params={"v_max": v_max})
+    assert [a[0] for a in res.arcs] == ["upper", "speed", "taut"]
+    assert abs(res.T - T_ref) / T_ref < 1e-8
+    _check_verified(res)
+
+
+def test_not_converged_is_not_optimal(capsys, monkeypatch):
+    """A result that misses its stated tolerances is not called optimal (IPOPT's own status,
+    converged = False, the reason in message; the CLI exits 1): degree 1 (implicit Euler)
+    stalls 8e-4 below the optimum.  A failed re-simulation is reported as data."""
+    from winchocp import ocp_verify
+    from winchocp.cli import main
+
+    res = optimize("ex1", "time", degree=1)
+    assert res.status == "Solve_Succeeded" and not res.converged and "not met" in res.message
+    assert main(["optimize", "ex1", "--degree", "1", "--json"]) == 1
+    out = json.loads(capsys.readouterr().out)
+    assert out["status"] == "Solve_Succeeded" and out["converged"] is False and out["message"]
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("IDACalcIC returned IDA_LINESEARCH_FAIL")
+    monkeypatch.setattr(ocp_verify, "_replay", broken)
+    res = optimize("ex1", "time", params={"Mmax": 79.0})
+    ver = res.verification
+    assert math.isnan(ver.x_error) and "re-simulation failed" in ver.message
+    assert not res.converged and res.status != "optimal" and "IDA_LINESEARCH_FAIL" in res.message
+
+
 def test_effort_case1_T15_matches_the_optimality_conditions():
     J_ref, ts_ref = reference_effort(15.0)
     res = optimize("ex1", "effort", params={"T": 15.0})       # piecewise-constant torque
-    assert res.status == "optimal" and res.T == 15.0
+    assert res.T == 15.0 and res.history[-1]["status"] == "Solve_Succeeded"
+    # the open-loop re-simulation over 15 s amplifies errors ~1e4-fold: it ends ~2e-6 m off
+    # target, above state_tol (1e-7), so the result is not called optimal and says why
+    assert not res.converged and res.status == "Solve_Succeeded"
+    assert res.verification.x_error > res.tolerances["state_tol"] and "re-simulation" in res.message
     assert abs(res.objective_value - J_ref) / J_ref < 1e-5
     assert res.objective_value >= J_ref * (1 - 1e-9)         # a restricted control class
     # the torque is at its bound until the junction of the reference; the reported switch
@@ -158,10 +198,11 @@ def test_every_case_solves_from_paper_data(case, objective):
     assert np.allclose(res.sample("x", res.t[i]), res.x[i], atol=1e-9)
     # the JSON fields, exactly as the issue lists them
     d = json.loads(res.to_json())
-    assert list(d) == ["case", "objective", "status", "T", "objective_value", "iterations",
-                       "solve_s", "switching_times", "mesh", "verification"]
-    assert set(d["mesh"]) == {"intervals", "degree", "refinements"}
-    assert set(d["verification"]) == {"x_error", "v_error", "max_path_violation"}
+    assert list(d)[:10] == ["case", "objective", "status", "T", "objective_value", "iterations",
+                            "solve_s", "switching_times", "mesh", "verification"]
+    assert list(d)[10:] == ["converged", "message", "mode_switch_times"]  # added
+    assert {"intervals", "degree", "refinements"} <= set(d["mesh"])
+    assert {"x_error", "v_error", "max_path_violation"} <= set(d["verification"])
 
 
 def test_convergence_rates_with_mesh_size():

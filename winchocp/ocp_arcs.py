@@ -46,7 +46,10 @@ def _labels(pr: Problem, a: ArcSolution, Mb: float, d: int) -> list[str]:
             out.append("lower")
         elif a.taut[k].min() - pr.margin <= tol_taut:
             out.append("taut")
-        elif pr.v_max is not None and v_nodes[k].max() >= pr.v_max * (1 - 1e-7):
+        elif (pr.v_max is not None and v_nodes[k].max() >= pr.v_max * (1 - 1e-7)
+              and v_nodes[k].min() >= 0.5 * pr.v_max):
+            # the bound reached at a node; an interval that also holds much of the way to it
+            # (from rest at the start, to rest at the end) holds a junction instead
             out.append("speed")
         else:
             out.append("free")
@@ -57,7 +60,7 @@ def _structure(pr: Problem, sol: Solution, d: int) -> list[tuple[int, str, float
     """Arcs ``(mode, kind, t_start, t_end, stage-1 intervals)`` read from a solution."""
     Mb = _bound_torque(pr, sol)
     out = []
-    for a in sol.arcs:
+    for ia, a in enumerate(sol.arcs):
         labels = _labels(pr, a, Mb, d)
         b = a.breaks
         runs = []    # [label, k0, k1)
@@ -77,6 +80,12 @@ def _structure(pr: Problem, sol: Solution, d: int) -> list[tuple[int, str, float
                 # next to one) is the interval holding the switch
                 absorb = (short and lab == "free" and (left, right) != (None, None)
                           and "free" not in (left, right))
+                # ... except where the hoist starts or ends: it cannot start or end on a
+                # speed arc (|v| = v_max against the rest at T), so the short run there is
+                # an arc of its own (the acceleration or the braking, resolved by its mesh)
+                if (i == 0 and ia == 0 and right == "speed"
+                        or i == len(runs) - 1 and ia == len(sol.arcs) - 1 and left == "speed"):
+                    absorb = False
                 # an isolated touch of a constraint inside an interior arc
                 touch = k1 - k0 == 1 and lab != "free" and left == "free" and right == "free"
                 if touch:

@@ -37,9 +37,11 @@ def _result(cls, pr, tr, sol, degree, refinements, iterations, wall, ipopt_s, ve
     switching = [float(arcs[i][3]) for i in range(len(arcs) - 1) if arcs[i][0] != arcs[i + 1][0]]
     switching = tuple(sorted(switching + _bound_exits(pr, sol, degree)))
     mode_sw = tuple(float(arcs[i][3]) for i in range(len(arcs) - 1) if arcs[i][1] != arcs[i + 1][1])
-    status = "optimal" if sol.status == "Solve_Succeeded" else sol.status
-    mesh = MeshInfo(intervals=int(sum(a.arc.intervals for a in sol.arcs)), degree=int(degree),
-                    refinements=int(refinements))
+    status = "optimal" if sol.status == "Solve_Succeeded" and converged else sol.status
+    total = int(sum(a.arc.intervals for a in sol.arcs))
+    first = next((h["intervals"] for h in history if h["stage"] == "uniform"), total)
+    mesh = MeshInfo(intervals=total, degree=int(degree), refinements=int(refinements),
+                    first_intervals=int(first))
     params = {k: float(val) for k, val in pr.values.items() if k != "M"}
     params.update(Mmax=pr.Mmax, target=pr.target, taut_margin=pr.margin)
     if pr.T is not None:
@@ -49,7 +51,8 @@ def _result(cls, pr, tr, sol, degree, refinements, iterations, wall, ipopt_s, ve
     if pr.dM_max is not None:
         params["dM_max"] = pr.dM_max
     verification = Verification(x_error=float(ver["x_error"]), v_error=float(ver["v_error"]),
-                                max_path_violation=float(ver["max_path_violation"]))
+                                max_path_violation=float(ver["max_path_violation"]),
+                                message=str(ver.get("failure", "")))
     Mb = _bound_torque(pr, sol)
     sampler = _Sampler(pr, sol, tau, Mb)
     return cls(case=pr.case, objective=pr.objective, status=status, T=float(sol.T),

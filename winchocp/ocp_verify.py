@@ -8,6 +8,7 @@ does not go through :func:`winchocp.simulate` (whose torque is piecewise constan
 """
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import casadi as ca
@@ -126,23 +127,29 @@ def verify(pr, sol: Solution, degree: int, substeps: int = VERIFY_SUBSTEPS) -> d
         calls += 1
         kind = arc.kind if arc.kind in ("taut", "speed", "linear") else "fixed"
         for tol in (VERIFY_RTOL,) + VERIFY_FALLBACK:
-            last = tol == VERIFY_FALLBACK[-1]
-            try:
-                out = _span(arc, t0, dur, x_start, M_val, pts, kind, tol)
-            except RuntimeError:
-                if last:
-                    raise
-                continue
-            used_tol[0] = max(used_tol[0], tol)
-            return out
+            for offset in (False, True):
+                try:
+                    out = _span(arc, t0, dur, x_start, M_val, pts, kind, tol, offset)
+                except RuntimeError as err:
+                    if tol == VERIFY_FALLBACK[-1] and (offset or "IDACalcIC" not in str(err)):
+                        raise
+                    if offset or "IDACalcIC" not in str(err):
+                        break  # the next, looser tolerance
+                    continue  # IDACalcIC's line search: again from an offset guess
+                used_tol[0] = max(used_tol[0], tol)
+                return out
 
-    def _span(arc, t0, dur, x_start, M_val, pts, kind, tol):
+    def _span(arc, t0, dur, x_start, M_val, pts, kind, tol, offset=False):
+        """One IDAS run.  ``offset``: hand IDACalcIC algebraic values off by 1 + |z| (its line
+        search is seen to fail on values that are already consistent; the algebraic
+        equations are affine in S and M, so one Newton step corrects the offset)."""
         I = buffered(_integrator(pr.case, pr.option_key, kind, pts, tol))  # outputs: xf, zf, ...
         M_start = M_val[0] if kind == "linear" else M_val
         p = np.asarray(pr.model.p_vector(dict(pr.values, M=float(M_start)), arc.mode), float)
         S0 = float(explicit(t0, x_start, p)[1])
+        shift = (lambda z: z + 1.0 + np.abs(z)) if offset else (lambda z: z)  # noqa: E731
         if kind == "linear":
-            res = I(x_start, S0, np.concatenate([np.delete(p, i_M), [M_val[0], M_val[1], t0, dur]]))
+            res = I(x_start, shift(S0), np.concatenate([np.delete(p, i_M), [M_val[0], M_val[1], t0, dur]]))
             M = M_val[0] + (M_val[1] - M_val[0]) * np.linspace(0.0, 1.0, pts + 1)
         elif arc.algebraic_control:
             # consistent torque: S/ms (taut) or a (speed) is affine in M
@@ -152,41 +159,22 @@ def verify(pr, sol: Solution, degree: int, substeps: int = VERIFY_SUBSTEPS) -> d
             e1 = explicit(t0, x_start, p_full(pr, 1.0, arc.mode)[:, 0])
             M_c = (goal - e0[row]) / (e1[row] - e0[row])
             S_c = e0[1] + M_c * (e1[1] - e0[1])
-            res = I(x_start, np.array([S_c, M_c]), np.concatenate([np.delete(p, i_M), [t0, dur, pr.margin]]))
+            res = I(x_start, shift(np.array([S_c, M_c])), np.concatenate([np.delete(p, i_M), [t0, dur, pr.margin]]))
             M = res[1][1]
         else:
-            res = I(x_start, S0, np.concatenate([p, [t0, dur]]))
+            res = I(x_start, shift(S0), np.concatenate([p, [t0, dur]]))
             M = np.full(pts + 1, float(M_val))
         return t0 + dur * np.linspace(0.0, 1.0, pts + 1), res[0], M
 
-    with captured_stderr():    # SUNDIALS' messages (of spans retried at a looser tolerance)
-        for ia, a in enumerate(sol.arcs):
-            arc = a.arc
-            nxt = sol.arcs[ia + 1].arc if ia + 1 < len(sol.arcs) else None
-            mode_change = nxt is not None and nxt.mode != arc.mode
-            h = a.duration * a.frac
-            if arc.kind == "free":
-                pieces = [(h[k], a.M[k, 0], substeps) for k in range(a.n)]
-            elif arc.kind == "linear":
-                pieces = [(h[k], (a.M[k, 0], a.M[k, -1]), substeps) for k in range(a.n)]
-            else:
-                M_val = {"upper": Mb, "lower": -Mb}.get(arc.kind, a.M[0, 0])
-                pieces = [(a.duration, M_val, a.n * substeps)]
-            for j, (dur, M_val, pts) in enumerate(pieces):
-                x_start = xk.copy()
-                tg, X, M = span(arc, t_now, dur, x_start, M_val, pts)
-                if j == len(pieces) - 1 and mode_change:
-                    # the model switches mode where the guard vanishes: move the arc end there
-                    for _ in range(8):
-                        E = explicit(tg[-1], X[:, -1], p_full(pr, M[-1], arc.mode)[:, 0])
-                        gval, gdot = E[2], E[3] * X[1, -1] + E[4] * E[5]
-                        if abs(gval) < 1e-13 * max(1.0, pr.values["l"]) or gdot == 0.0:
-                            break
-                        dur = dur - gval / gdot
-                        tg, X, M = span(arc, t_now, dur, x_start, M_val, pts)
-                check(tg, X, M, arc.mode)
-                xk = X[:, -1]
-                t_now = float(tg[-1])
+    try:
+        with captured_stderr():    # SUNDIALS' messages (of spans retried at a looser tolerance)
+            xk, t_now = _replay(pr, sol, span, explicit, check, xk, t_now, Mb, substeps)
+    except RuntimeError as err:    # reported as data: the optimum stands, unconfirmed
+        reason = " ".join(str(err).split())
+        reached = max((float(part[-1][0][-1]) for part in checks.values()), default=0.0)
+        return dict(x_error=math.nan, v_error=math.nan, max_path_violation=math.nan, T=reached,
+                    integrator_calls=calls, rtol=used_tol[0],
+                    failure=f"the IDAS re-simulation failed after t = {reached:.6g} s: {reason}")
     for mode, parts in checks.items():   # S/ms, |M| and |v| on the re-simulation grid
         tg, X, M = (np.concatenate(z, axis=-1) for z in zip(*parts))
         E = np.asarray(ex.map(tg.size)(tg[None, :], X, p_full(pr, M, mode)))
@@ -197,6 +185,39 @@ def verify(pr, sol: Solution, degree: int, substeps: int = VERIFY_SUBSTEPS) -> d
     return dict(x_error=float(abs(xk[0] - pr.target)), v_error=float(abs(xk[1])),
                 max_path_violation=float(max(viol, 0.0)), T=float(t_now), integrator_calls=calls,
                 rtol=used_tol[0])
+
+
+def _replay(pr, sol: Solution, span, explicit, check, xk, t_now: float, Mb: float, substeps: int):
+    """Integrate the arcs of ``sol`` one after the other (see :func:`verify`); returns the
+    final state and time."""
+    for ia, a in enumerate(sol.arcs):
+        arc = a.arc
+        nxt = sol.arcs[ia + 1].arc if ia + 1 < len(sol.arcs) else None
+        mode_change = nxt is not None and nxt.mode != arc.mode
+        h = a.duration * a.frac
+        if arc.kind == "free":
+            pieces = [(h[k], a.M[k, 0], substeps) for k in range(a.n)]
+        elif arc.kind == "linear":
+            pieces = [(h[k], (a.M[k, 0], a.M[k, -1]), substeps) for k in range(a.n)]
+        else:
+            M_val = {"upper": Mb, "lower": -Mb}.get(arc.kind, a.M[0, 0])
+            pieces = [(a.duration, M_val, a.n * substeps)]
+        for j, (dur, M_val, pts) in enumerate(pieces):
+            x_start = xk.copy()
+            tg, X, M = span(arc, t_now, dur, x_start, M_val, pts)
+            if j == len(pieces) - 1 and mode_change:
+                # the model switches mode where the guard vanishes: move the arc end there
+                for _ in range(8):
+                    E = explicit(tg[-1], X[:, -1], p_full(pr, M[-1], arc.mode)[:, 0])
+                    gval, gdot = E[2], E[3] * X[1, -1] + E[4] * E[5]
+                    if abs(gval) < 1e-13 * max(1.0, pr.values["l"]) or gdot == 0.0:
+                        break
+                    dur = dur - gval / gdot
+                    tg, X, M = span(arc, t_now, dur, x_start, M_val, pts)
+            check(tg, X, M, arc.mode)
+            xk = X[:, -1]
+            t_now = float(tg[-1])
+    return xk, t_now
 
 
 # ---------------------------------------------------------------------------------------

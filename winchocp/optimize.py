@@ -252,8 +252,12 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     tr_f, sol_f, _ = best
     if verify_result and ver is None:
         ver = verify(pr, sol_f, degree)
+        if "failure" in ver:
+            log.message += ver["failure"] + ". "
+            converged = False
     if ver is None:
-        ver = dict(x_error=math.nan, v_error=math.nan, max_path_violation=math.nan)
+        ver = dict(x_error=math.nan, v_error=math.nan, max_path_violation=math.nan,
+                   failure="not re-simulated (verify_result=False)")
     wall = time.perf_counter() - t_start
     return _result(OptimalResult, pr, tr_f, sol_f, degree, refinements, log.iterations, wall,
                    log.solve_s, ver, converged, dict(tol=_objective_tol(tol, sol_f), state_tol=state_tol,
@@ -329,11 +333,34 @@ def _structured_solve(pr: Problem, first: tuple, degree: int, control: str, log:
         log.record("structured", arcs3, sol3, arcs=[(a.kind, a.mode) for a in arcs3])
         if sol3.success:
             arcs2, tr2, sol2, fracs2 = arcs3, tr3, sol3, fracs3
+    if sol2.success and pr.objective == "time" and any(a.kind == "free" for a in arcs2):
+        # a short arc the first mesh could not resolve (the acceleration to v_max, say) is a
+        # free arc of its own now, on its own mesh: read the structure once more
+        better = _restructured(pr, tr2, sol2, degree, control, log)
+        if better is not None:
+            return better
     if sol2.success:
         return tr2, sol2, fracs2
     log.message += (f"the structured re-solve ({'-'.join(a.kind for a in arcs2)}) failed "
                     f"({sol2.status}); the first mesh was refined instead. ")
     return first
+
+
+def _restructured(pr: Problem, tr, sol: Solution, degree: int, control: str, log: _Log) -> tuple | None:
+    """The re-solve with the structure read from a structured solution, if it has fewer free
+    arcs and succeeds; else None."""
+    struct = _simplify(_structure(pr, sol, degree))
+    if sum(kind == "free" for _m, kind, *_ in struct) >= sum(a.arc.kind == "free" for a in sol.arcs):
+        return None
+    arcs = _arcs_from_structure(struct, control)
+    fracs = _uniform(arcs)
+    for i, (mode, kind, t0, t1, n) in enumerate(struct):
+        if kind == "free":
+            fracs[i] = _free_fracs_from(sol, t0, t1, arcs[i].intervals)
+    tr2, sol2 = _solve(pr, arcs, fracs, solution_guess(sol, tr.tau), [t1 - t0 for _m, _k, t0, t1, _n in struct],
+                       degree, warm=sol)
+    log.record("structured", arcs, sol2, arcs=[(a.kind, a.mode) for a in arcs])
+    return (tr2, sol2, fracs) if sol2.success else None
 
 
 def _refine(pr: Problem, best: tuple, degree: int, tol, state_tol: float, path_tol: float,
@@ -394,6 +421,9 @@ def _refine(pr: Problem, best: tuple, degree: int, tol, state_tol: float, path_t
             break
         ver_prev, ver = ver, verify(pr, sol_c, degree)
         log.history[-1].update(verification=ver)
+        if "failure" in ver:
+            log.message += ver["failure"] + ". "
+            break
         if (ver["x_error"] <= state_tol and ver["v_error"] <= state_tol
                 and ver["max_path_violation"] <= path_tol):
             converged = True

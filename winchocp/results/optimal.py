@@ -11,39 +11,47 @@ from .base import jsonable
 
 #: The keys of :meth:`OptimalResult.to_dict` (the CLI's JSON), in order.
 JSON_FIELDS = ("case", "objective", "status", "T", "objective_value", "iterations", "solve_s",
-               "switching_times", "mesh", "verification")
+               "switching_times", "mesh", "verification",
+               # beyond the issue's list: whether the tolerances were met and why not, and the
+               # times where the model changes mode (case 2: the rope end leaves the ground)
+               "converged", "message", "mode_switch_times")
 
 
 @dataclass(frozen=True)
 class Verification:
     """IDAS re-simulation of the optimal control: ``x_error`` = |x(T) - target| (m),
-    ``v_error`` = |v(T)| (m/s), ``max_path_violation`` (N/kg or N m, see OptimalResult)."""
+    ``v_error`` = |v(T)| (m/s), ``max_path_violation`` (N/kg or N m, see OptimalResult);
+    NaN with the reason in ``message`` where the re-simulation failed (or was not asked for)."""
 
     x_error: float
     v_error: float
     max_path_violation: float
+    message: str = ""
 
     def __getitem__(self, name: str) -> float:
         return getattr(self, name)
 
     def to_dict(self) -> dict:
         return {"x_error": jsonable(self.x_error), "v_error": jsonable(self.v_error),
-                "max_path_violation": jsonable(self.max_path_violation)}
+                "max_path_violation": jsonable(self.max_path_violation), "message": self.message}
 
 
 @dataclass(frozen=True)
 class MeshInfo:
-    """The final mesh: total ``intervals``, collocation ``degree``, number of ``refinements``."""
+    """The final mesh: total ``intervals``, collocation ``degree``, number of ``refinements``;
+    ``first_intervals``: the uniform mesh asked for (the ``intervals`` argument)."""
 
     intervals: int
     degree: int
     refinements: int
+    first_intervals: int = 0
 
     def __getitem__(self, name: str) -> int:
         return getattr(self, name)
 
     def to_dict(self) -> dict:
-        return {"intervals": self.intervals, "degree": self.degree, "refinements": self.refinements}
+        return {"intervals": self.intervals, "degree": self.degree, "refinements": self.refinements,
+                "first_intervals": self.first_intervals}
 
 
 @dataclass(frozen=True, eq=False)
@@ -52,8 +60,10 @@ class OptimalResult:
 
     ``T`` (s) is the final time, ``objective_value`` the optimum (s for ``time``,
     N^2 m^2 s for ``effort``, N m for ``peak``).  ``status`` is ``optimal`` when IPOPT
-    converged on the final mesh, else IPOPT's return status; ``converged`` tells whether the
-    mesh refinement also met its tolerances (``tolerances``), ``message`` says why not.
+    converged on the final mesh and the result meets the stated tolerances (``tolerances``:
+    the objective's error estimate, the re-simulation's state errors and path violation),
+    else IPOPT's return status -- ``Solve_Succeeded`` where IPOPT converged but a tolerance
+    was not met; ``converged`` tells whether the tolerances were met, ``message`` says why not.
     ``iterations`` counts the IPOPT iterations of all solves, ``solve_s`` is the wall time of
     the whole call (guess simulation, NLP builds, solves, refinement, verification) and
     ``ipopt_s`` the part spent in IPOPT; ``history`` lists every solve.
