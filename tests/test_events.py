@@ -38,6 +38,11 @@ SCENARIOS = {
                             ["stalled", "stalled"], "t_end"),
     "ex4-40.25": ("ex4", {"M": 40.25}, ["drum_reversed", "stalled", "rope_unwound"], "rope_unwound"),
     "ex4-40.254": ("ex4", {"M": 40.254}, ["drum_reversed", "fully_wound"], "fully_wound"),
+    # from rest just above the holding torque: the growing radius turns the drum back after
+    # 8 ms (v and omega rise from exactly 0 and fall back), the rope runs off at 12 ms -- all
+    # in the first output interval; once only rope_unwound was seen, and at t = 0
+    "ex4-just-above-holding": ("ex4", {"M": 19.7}, ["drum_reversed", "stalled", "rope_unwound"],
+                               "rope_unwound"),
     # slack: S/ms = a + g + f crosses 0 downward
     "slack-ex1-paying-out": ("ex1", {"x0": 10, "v0": -5, "M": -20}, ["slack"], "slack"),
     # winding fast against a strong negative torque: the flux force rho v^2 falls with v

@@ -322,6 +322,31 @@ def test_infeasible_requests_are_explained():
         optimize("ex1", "time", params={"Mmax": -1})
 
 
+def test_torque_that_cannot_hoist_beyond_the_start_is_explained():
+    """Above the holding torque at x0 but below what the whole hoist needs: case 4's
+    threshold (40.2538 N m) and the maximum of case 3's gravity torque (49.0528 N m).  Full
+    torque does best (comparison theorem), so its stall is the reason; IPOPT used to run
+    for 4-90 s into Maximum_Iterations_Exceeded or an IDAS failure."""
+    for case, Mmax in (("ex4", 40.0), ("ex4", 25.0), ("ex3", 49.0515)):
+        with pytest.raises(InfeasibleError, match="stalls at x = ") as info:
+            optimize(case, "time", params={"Mmax": Mmax})
+        assert info.value.name == "Mmax"
+    assert optimize("ex4", "time", params={"Mmax": 40.3}).status == "optimal"
+
+
+def test_infeasible_start_and_a_T_too_close_to_the_minimum_are_named():
+    with pytest.raises(InfeasibleError) as info:      # x0 = 0 moving down: leaves 0 <= x
+        optimize("ex1", "time", params={"v0": -3.0})
+    assert info.value.name == "v0"
+    # T = 3.3345 s is above the minimum time (3.33446 s) but below what the uniform first
+    # mesh reaches (3.3366 s): said so, with both numbers, not blamed on Mmax
+    T_ref, _ = reference_time()
+    with pytest.raises(InfeasibleError, match="too close") as info:
+        optimize("ex1", "effort", params={"T": 3.3345})
+    assert info.value.name == "T" and f"{T_ref:.9g}" in str(info.value)
+    assert optimize("ex1", "effort", params={"T": 3.34}).status == "optimal"
+
+
 def test_cli_json_and_exit_codes(capsys, tmp_path):
     from winchocp.cli import main
 

@@ -37,6 +37,9 @@ arc structure and degree) serves all such values.
 """
 from __future__ import annotations
 
+import contextlib
+import io
+import sys
 import time
 from typing import Any, Mapping, Sequence
 
@@ -484,11 +487,11 @@ class Transcription:
             args.update(x0=np.clip(warm.w, lbw, ubw), lam_x0=warm.lam_x, lam_g0=warm.lam_g)
         t_s = time.perf_counter()
         solver = self.solver
-        res = solver(**args)
+        res = _call_quietly(solver, **args)
         iterations = int(solver.stats().get("iter_count", 0))
         if not solver.stats().get("success", False):
             solver = self.cold_solver
-            res = solver(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
+            res = _call_quietly(solver, x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
             iterations += int(solver.stats().get("iter_count", 0))
         solve_s = time.perf_counter() - t_s
         stats = solver.stats()
@@ -546,6 +549,20 @@ class Transcription:
             x_prev = Xc[:, -1:]
             t_arc += Dur
         return out
+
+
+def _call_quietly(solver: ca.Function, **args) -> dict:
+    """``solver(**args)`` without CasADi's warning that the NLP has more equality
+    constraints than unknowns: a structured NLP whose arcs all carry a bound or boundary
+    torque is square up to dependent terminal conditions, by construction.  Anything else
+    CasADi prints goes on to stderr."""
+    sink = io.StringIO()
+    with contextlib.redirect_stderr(sink), contextlib.redirect_stdout(sink):
+        res = solver(**args)
+    for line in sink.getvalue().splitlines():
+        if line.strip() and "NLP is overconstrained" not in line:
+            print(line, file=sys.stderr)
+    return res
 
 
 _CACHE: dict[tuple, Transcription] = {}

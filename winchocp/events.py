@@ -40,11 +40,17 @@ def crossings(guards: np.ndarray, rates: np.ndarray, dt: np.ndarray, directions:
     hb, ha = h[..., :-1], h[..., 1:]
     inc, sup = inclusive.T, suppress.T
     before = hb < 0
-    zero_start = inc & (h[..., 0] == 0)
-    before[..., 0] |= zero_start
+    # a guard exactly at zero at the start (a run from rest: v = omega = 0) is on the
+    # "before" side if it leaves zero that way -- a later crossing is then an event (v rising
+    # and falling back within the first interval is a stall) -- and, for terminal events
+    # (inclusive), also if it moves on past zero at once (the event is at the start)
+    at_zero = h[..., 0] == 0
+    d0, d1 = rates[..., 0] * directions[:, None], rates[..., 1] * directions[:, None]
+    forward = (d0 > 0) | ((d0 == 0) & (3.0 * h[..., 1] - dt[:, 0] * d1 > 0))
+    before[..., 0] |= at_zero & (inc | ~forward)
     before[..., 0] &= ~sup
     after = ha >= 0
-    after[..., 0] &= ~(zero_start & (ha[..., 0] == 0))  # still exactly at zero: not crossed
+    after[..., 0] &= ~(at_zero & inc & (ha[..., 0] == 0))  # still exactly at zero: not crossed
     hit = before & after
     hit[..., 0] |= inc & (h[..., 0] > 0)  # already past at the start: happens at once
     # the cubic Hermite interpolant (slopes b = rate dt) cannot exceed
@@ -130,6 +136,18 @@ def hermite_root(t0, t1, h0, h1, d0, d1, iterations: int = 60) -> np.ndarray:
     return out
 
 
+def _leaves_zero_forward(h1: float, d0: float, d1: float, dt: float) -> bool:
+    """A guard exactly at zero at the start of a bracket: is the start the crossing (the
+    guard moves on to the "after" side), or does it first dip back and cross later?  The
+    sign of its rate decides; at zero rate, that of the curvature of its cubic Hermite
+    interpolant (3 h1 - dt d1 with h0 = h0' = 0), e.g. a rope at rest at x = 0 whose drum
+    turns it up for 10 ms before it runs off (case 4 just above the holding torque).
+    (:func:`crossings` applies the same rule to whole arrays.)"""
+    if d0 != 0:
+        return d0 > 0
+    return 3.0 * h1 - dt * d1 > 0
+
+
 def _stationary_points(A: float, B: float, C: float) -> list[float]:
     """Where d/ds ((A s + B) s + C) s = 3 A s^2 + 2 B s + C vanishes inside (0, 1)."""
     if A != 0:
@@ -164,9 +182,12 @@ def locate(evaluate: Callable, t_lo: np.ndarray, t_hi: np.ndarray, h_lo: np.ndar
     count = len(lo)
     t_out, payload = list(hi), list(hi_payload)
     delta, failed = [0.0] * count, [False] * count
-    done = [hlo[k] >= 0 or hhi[k] == 0 for k in range(count)]
+    dlo, dhi = np.asarray(d_lo, float).tolist(), np.asarray(d_hi, float).tolist()
+    at_start = [hlo[k] > 0 or (hlo[k] == 0 and _leaves_zero_forward(hhi[k], dlo[k], dhi[k], hi[k] - lo[k]))
+                for k in range(count)]
+    done = [at_start[k] or hhi[k] == 0 for k in range(count)]
     for k in range(count):
-        if hlo[k] >= 0:  # zero or already past at the start
+        if at_start[k]:  # already past at the start, or at zero and moving on past it
             t_out[k], payload[k] = lo[k], None
     guess = hermite_root(t_lo, t_hi, h_lo, h_hi, d_lo, d_hi).tolist()
     for _ in range(maxiter):

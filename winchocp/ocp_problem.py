@@ -128,6 +128,27 @@ def _torque_response(model, dae, values, mode: int, t: float, x: float, v: float
     return a0, a1 - a0
 
 
+def _check_reachable(model, values, options, Mmax: float, target: float) -> None:
+    """Raise :class:`InfeasibleError` if the full torque Mmax, held from the start, stalls
+    below ``target``: no torque bounded by Mmax then reaches it.  The acceleration grows with
+    the torque, so by the comparison theorem full torque gives the largest kinetic energy at
+    every drum angle where the equations do not depend on t (cases 1-3: a scalar ODE in the
+    angle), and the largest x(t) where they do (case 4, whose acceleration also grows with
+    x: a cooperative system).  Beyond the holding torque at x0 this catches a gravity torque
+    that grows along the hoist (case 3's maximum, case 4's threshold)."""
+    from .simulate import simulate
+
+    run = simulate(model.name, {**values, **options, "M": Mmax}, method="cvodes",
+                   t_end=4.0 * model.t_end, raise_on_failure=False)
+    top = max(float(run.x.max()), max((e.x for e in run.events), default=-math.inf))
+    falls = (run.event("stalled") is not None or run.status == "rope_unwound"
+             or (run.status == "t_end" and run.v[-1] <= 0.0))
+    if top < target and falls:
+        raise InfeasibleError("Mmax", f"Mmax = {Mmax:g} N m held from the start stalls at x = "
+                              f"{max(top, values['x0']):.6g} m, below the target {target:g} m; no "
+                              "torque bounded by Mmax hoists higher (full torque does best)")
+
+
 def _setup(case, objective, params, bounds) -> Problem:
     if objective not in OBJECTIVES:
         raise ParameterError("objective", f"{objective!r} is not an objective", " or ".join(OBJECTIVES))
@@ -182,6 +203,11 @@ def _setup(case, objective, params, bounds) -> Problem:
         raise InfeasibleError("Mmax", f"Mmax = {Mmax:g} N m does not exceed the torque needed to "
                               f"hold the rope at x0 = {x0:g} m, {M_hold:.6g} N m"
                               f"{extra_txt.get(model.name, '')}: the rope cannot be lifted")
+    if (x0 == 0.0 and v0 < 0.0) or (x0 == l and v0 > 0.0):
+        raise InfeasibleError("v0", f"v0 = {v0:g} m/s at x0 = {x0:g} m leaves the rope's range at "
+                              f"once (0 <= x <= l = {l:g} m), whatever the torque")
+    if target > x0:
+        _check_reachable(model, values, options, Mmax, target)
     modes = [mode0]
     if dae.guard_function is not None:
         xs = values["l"] - values["h"]     # case 2: the rope end leaves the ground at l - h

@@ -461,8 +461,20 @@ def _free_fracs_from(sol: Solution, t0: float, t1: float, n: int) -> np.ndarray:
 
 
 def _explain_failure(pr: Problem, sol: Solution, intervals: int, degree: int) -> None:
-    """Turn an IPOPT failure of the first solve into an explanation where one is known."""
-    if sol.status in ("Infeasible_Problem_Detected", "Local_Infeasibility", "Restoration_Failed"):
-        raise InfeasibleError("Mmax", f"no torque profile with |M| <= {pr.Mmax:g} N m reaches "
-                              f"x = {pr.target:g} m at rest under the constraints (IPOPT: "
-                              f"{sol.status})")
+    """Turn an IPOPT failure of the first solve into an explanation where one is known.
+
+    A fixed T at or above the minimum time (checked before) may still be below the minimum
+    time the first, uniform mesh can reach (case 1: 3.3366 s at 100 intervals, 3.3345 s
+    on the detected arcs): that is said, with both numbers, rather than blamed on Mmax."""
+    if sol.status not in ("Infeasible_Problem_Detected", "Local_Infeasibility", "Restoration_Failed"):
+        return
+    if pr.T is not None:
+        T_mesh = _min_time(pr, intervals, degree, refine=False)
+        if T_mesh is None or pr.T < T_mesh:
+            T_min = _min_time(pr, intervals, degree, refine=True)
+            reach = "cannot reach the target at all" if T_mesh is None else f"needs T >= {T_mesh:.9g} s"
+            raise InfeasibleError("T", f"T = {pr.T:g} s is feasible (the minimum time is {T_min:.9g} s) "
+                                  f"but too close to it for the first, uniform mesh of {intervals} "
+                                  f"intervals, which {reach}: give a longer T or more intervals")
+    raise InfeasibleError("Mmax", f"no torque profile with |M| <= {pr.Mmax:g} N m reaches "
+                          f"x = {pr.target:g} m at rest under the constraints (IPOPT: {sol.status})")
