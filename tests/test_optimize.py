@@ -119,6 +119,15 @@ def test_time_case1_equals_the_true_optimum():
     t = np.linspace(ts_ref + 1e-3, res.T - 1e-3, 50)
     assert np.max(np.abs(res.sample("taut", t))) < 1e-6
     assert np.max(np.abs(res.sample("S", t))) < 1e-4
+    # the sampler: a float for a scalar, the shape of an array, the right limit at the
+    # junction (the braking arc: S = 0 and a negative torque) as on the grid
+    assert isinstance(res.sample("M", 1.0), float) and res.sample("M", 1.0) == MMAX
+    assert res.sample("x", np.ones((2, 3))).shape == (2, 3)
+    ts = res.switching_times[0]
+    assert res.sample("M", ts) < 0 and abs(res.sample("S", ts)) < 1e-6
+    for bad in (np.nan, -0.1, res.T + 0.1):
+        with pytest.raises(ParameterError):
+            res.sample("x", [bad])
 
 
 def test_time_with_speed_bound_has_a_cruise_arc():

@@ -105,15 +105,22 @@ class _Sampler:
         self.arcs = sol.arcs
         self.d = tau.size - 1
 
-    def __call__(self, name: str, t: np.ndarray) -> np.ndarray:
-        t = np.atleast_1d(t).astype(float)
+    def __call__(self, name: str, t) -> np.ndarray | float:
+        """``name`` at times ``t`` (any shape; a float for a scalar).  At a jump of the torque
+        (and of S) -- an interval boundary or an arc junction -- the right limit, as on the
+        grid; at T the left one."""
+        shape = np.shape(t)
+        out = self._sample(name, np.asarray(t, float).ravel())
+        return float(out[0]) if shape == () else out.reshape(shape)
+
+    def _sample(self, name: str, t: np.ndarray) -> np.ndarray:
         pr, d = self.pr, self.d
         x = np.empty(t.size); v = np.empty(t.size); M = np.empty(t.size); mode = np.empty(t.size)
         T = self.arcs[-1].t_end
-        if np.any(t < -1e-12) or np.any(t > T + 1e-9 * max(1.0, T)):
-            raise ParameterError("t", "outside the optimal trajectory", f"0 <= t <= T = {T:.6g} s")
-        for i, ti in enumerate(t):
-            a = next((a for a in self.arcs if ti <= a.t_end + 1e-14), self.arcs[-1])
+        if not np.all(np.isfinite(t)) or np.any(t < -1e-12) or np.any(t > T + 1e-9 * max(1.0, T)):
+            raise ParameterError("t", "outside the optimal trajectory", f"finite times in 0 <= t <= T = {T:.6g} s")
+        for i, ti in enumerate(t.tolist()):
+            a = next((a for a in self.arcs if ti < a.t_end), self.arcs[-1])
             b = a.breaks
             k = int(np.clip(np.searchsorted(b, ti, side="right") - 1, 0, a.n - 1))
             s = (ti - b[k]) / (b[k + 1] - b[k])

@@ -77,7 +77,10 @@ class OptimalResult:
     ``arcs`` lists the arc structure: ``(kind, mode, t_start, t_end, intervals)`` with kind
     ``upper``/``lower`` (|M| at its bound), ``taut`` (boundary arc S/ms = taut_margin),
     ``speed`` (|v| = v_max) or ``free`` (piecewise-constant torque).  ``switching_times``
-    are the junctions where the kind changes.  ``verification`` holds the IDAS
+    are the junctions where the kind changes, and the times where the torque leaves or meets
+    its bound inside an interior arc (a bang arc next to an interior arc stays part of it,
+    e.g. case 1 ``effort``: full torque until 0.42 s).  ``mode_switch_times``: where the
+    model changes mode (case 2: the rope end leaves the ground).  ``verification`` holds the IDAS
     re-simulation of the optimal control from the initial state: ``x_error``
     = |x(T) - target| (m), ``v_error`` = |v(T)| (m/s), ``max_path_violation`` (largest
     violation of S/ms >= taut_margin in N/kg, |M| <= Mmax in N m and, if set, |v| <= v_max
@@ -115,11 +118,14 @@ class OptimalResult:
     _sampler: Any = field(default=None, repr=False, compare=False)
 
     # -- evaluation -------------------------------------------------------------------------
-    def sample(self, name: str, t) -> np.ndarray:
-        """Model output ``name`` (``x``, ``v``, ``M``, ``S`` or any DAE output) at times ``t``."""
+    def sample(self, name: str, t) -> np.ndarray | float:
+        """Model output ``name`` (``x``, ``v``, ``M``, ``S`` or any DAE output) at times ``t``
+        (s; an array of any shape, or a float for a scalar) from the collocation polynomials.
+        At a torque step (an interval boundary or an arc junction) the right limit, as on the
+        grid.  Times outside [0, T] or not finite raise ParameterError."""
         if self._sampler is None:
             raise RuntimeError("this result carries no sampler")
-        return self._sampler(name, np.asarray(t, float))
+        return self._sampler(name, t)
 
     def torque_schedule(self) -> tuple[np.ndarray, np.ndarray] | None:
         """``(t_breaks, values)`` if the torque is piecewise constant everywhere, else None."""
