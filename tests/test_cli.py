@@ -135,6 +135,7 @@ BAD = [
     (["ex1", "--atol", "-1e-9"], "atol"), (["ex1", "--method", "rk45"], "method"),
     (["ex1", "--set", "M"], "--set"), (["ex1", "--set", "=5"], "--set"),
     (["ex1", "--t-end", "soon"], "--t-end"),
+    (["ex1", "--rtol", "-1e-8"], "rtol: -1e-08 is out of range"),  # a value, not an option
 ]
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 from importlib import import_module
 from pathlib import Path
@@ -22,7 +23,12 @@ COMMAND_MODULES = ("simulate_cmd", "threshold_cmd", "optimize_cmd", "reproduce_c
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors (exit code 2)."""
+    """argparse with one-line errors (exit code 2), and negative numbers in exponent form
+    (``--rtol -1e-8``) taken as values, as argparse does for ``-2`` and ``-0.5``."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 
     def error(self, message: str):  # noqa: D401 - argparse API
         self.exit(2, f"{self.prog}: error: {message}\n")
