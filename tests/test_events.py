@@ -362,3 +362,48 @@ def test_a_tiny_t_end_is_a_tiny_run(t_end):
     assert tr.status == "t_end" and tr.t_final == t_end and tr.events == ()
     c, _ = R.case1_constants()  # x = c t^2 / 2 ~ 1e-28 m: far below atol (1e-12), its bound
     assert 0.0 <= tr.x[-1] <= 0.5 * c * t_end**2 + 1e-12
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("params, torque", [({"x0": 60.0}, ([0.0, 5.0], [20.0])),
+                                            ({"x0": 60.0, "M": -100.0}, ([0.0, 5.0], [55.0]))],
+                         ids=["down", "up"])
+def test_start_on_the_ground_boundary_takes_the_schedules_torque(method, params, torque):
+    """ex2 from rest at x0 = l - h with a torque schedule: the phase is the one the motion
+    starts in under the schedule's first torque.  The M of params (60 N m by default) was
+    used instead: x(5) = 38.39 m instead of 43.48 m (found by an independent fuzz)."""
+    ref = R.cached("ex2", params, torque=torque)
+    tr = simulate("ex2", params, torque=torque, method=method, rtol=RTOL, atol=ATOL)
+    assert tr.status == "t_end"
+    assert tr.x[-1] == pytest.approx(float(ref.x(5.0)[0]), abs=1e-7)
+    assert [e.name for e in tr.events] == []  # the reference's switch at t = 0 is its start
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("t1", [1e-9, 1e-7])
+def test_no_mode_chatter_at_a_torque_step_on_the_ground_boundary(method, t1):
+    """ex2 from rest at x0 = l - h, the paper's unwinding run with its constant torque split
+    at t1: x - (l - h) stays 0 to the last bit for a while, and that flat guard was taken for
+    thousands of ground_touched/ground_cleared switches (4602 at t1 = 1e-7)."""
+    params = {"x0": 60.0, "M": 30.0}
+    ref = R.cached("ex2", params)
+    tr = simulate("ex2", params, torque=([0.0, t1, 15.0], [30.0, 30.0]), method=method)
+    assert [e.name for e in tr.events] == ["rope_unwound"]
+    assert tr.t_final == pytest.approx(ref.t_final, abs=1e-7)
+
+
+@pytest.mark.parametrize("case, before", [("ex1", 60.0), ("ex2", 80.0), ("ex3", 60.0), ("ex4", 60.0)])
+def test_a_torque_step_that_slackens_the_rope_ends_the_run_there(case, before):
+    """A step of the torque to -500 N m at t = 1 s makes S/ms negative at once (checked
+    by hand from the reference state there): the run ends with 'slack' at the step.  It went
+    on with S/ms near -78 N/kg, unnoticed, because the guard was already past zero at the
+    start of the next stretch."""
+    torque = ([0.0, 1.0, 3.0], [before, -500.0])
+    ref = R.cached(case, {}, torque=([0.0, 1.0], [before]), t_end=1.0)
+    y = ref.y(1.0)
+    taut = R.reference_outputs(ref, [1.0], y[0], y[1], ref.mode(1.0), M=-500.0)["taut"]
+    assert taut[0] < -10.0
+    for method in METHODS:
+        tr = simulate(case, {}, torque=torque, method=method)
+        assert tr.status == "slack" and [e.name for e in tr.events] == ["slack"]
+        assert tr.t_final == 1.0 and tr.x[-1] == pytest.approx(float(y[0][0]), abs=1e-7)

@@ -49,8 +49,9 @@ def crossings(guards: np.ndarray, rates: np.ndarray, dt: np.ndarray, directions:
     forward = (d0 > 0) | ((d0 == 0) & (3.0 * h[..., 1] - dt[:, 0] * d1 > 0))
     before[..., 0] |= at_zero & (inc | ~forward)
     before[..., 0] &= ~sup
-    after = ha >= 0
-    after[..., 0] &= ~(at_zero & inc & (ha[..., 0] == 0))  # still exactly at zero: not crossed
+    # past zero, or exactly at it and moving on past it (a guard flat at zero -- x = l - h
+    # to the last bit while the rope end rests there -- or touching it has not crossed)
+    after = (ha > 0) | ((ha == 0) & (rates[..., 1:] * directions[:, None, None] > 0))
     hit = before & after
     hit[..., 0] |= inc & (h[..., 0] > 0)  # already past at the start: happens at once
     # the cubic Hermite interpolant (slopes b = rate dt) cannot exceed

@@ -175,7 +175,8 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
         dae = model.dae(options)
         x0 = np.array([values["x0"], values["v0"]])
         breaks, torques = schedule or (np.array([0.0, t_end]), np.array([values["M"]]))
-        upward = lambda: float(buffered(dae.acceleration_function)(0.0, x0, 0.0, model.p_vector(values, 1))[0][0, 0])  # noqa: E731
+        start = dict(values, M=float(torques[0]))  # the torque of the start, a schedule's first one
+        upward = lambda: float(buffered(dae.acceleration_function)(0.0, x0, 0.0, model.p_vector(start, 1))[0][0, 0])  # noqa: E731
         mode = dae.initial_mode(values, x0[0], x0[1], upward)
         run = _Run(values, options, breaks, torques, t_end, x0, mode)
         run.keep(0.0, x0, 0.0, run.p(model))
@@ -247,14 +248,19 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
         inclusive = np.zeros((len(ok), n_ev), dtype=bool)
         suppress = np.zeros((len(ok), n_ev), dtype=bool)
         for k, i in enumerate(ok):
-            if not act[i].started:
-                inclusive[k] = terminal
+            # a terminal guard already past zero at the start of a stretch ends the run there:
+            # at the start of the run (x0 = 0 paying out, slack from the start) and at a
+            # torque step or mode switch that makes it jump (a step to -500 N m: slack at once)
+            inclusive[k] = terminal
             for e in act[i].just_fired:
                 suppress[k, e] = True
         sel = slice(None) if len(ok) == len(act) else ok  # a slice as a rule: views, not copies
         hits = crossings(G[:, sel], D[:, sel], np.diff(T[sel], axis=1), directions, inclusive, suppress, every)
         requests = []  # (run, event, column before the crossing, hidden-excursion hint)
         for i, run_hits in zip(ok, hits):
+            # a switch to the mode the run is in is no event (its guard may sit at zero)
+            run_hits = [q for q in run_hits if not (dae.events[q[1]].action == "switch"
+                                                    and dae.events[q[1]].to_mode == act[i].mode)]
             # everything up to the grid interval of the first stopping event; which of the
             # events in that interval comes first is known only once they are located
             j_stop = _stop_column(run_hits, dae.events, n)
