@@ -407,3 +407,16 @@ def test_a_torque_step_that_slackens_the_rope_ends_the_run_there(case, before):
         tr = simulate(case, {}, torque=torque, method=method)
         assert tr.status == "slack" and [e.name for e in tr.events] == ["slack"]
         assert tr.t_final == 1.0 and tr.x[-1] == pytest.approx(float(y[0][0]), abs=1e-7)
+
+
+def test_one_stopping_event_when_two_happen_at_once():
+    """At x0 = 0, paying out with a rope slack from the start, rope_unwound and slack both
+    hold at t = 0; the run reports the first stopping event only (it listed both)."""
+    params = {"M": -72.7083, "l": 51.5387, "m": 45.6771, "Mb": 7.7238, "r": 0.2604}
+    ref = R.cached("ex1", params, t_end=1e-3)
+    out = R.reference_outputs(ref, [0.0], [0.0], [0.0], [0])
+    assert out["taut"][0] < 0 and out["a"][0] < 0  # slack, and running off at once
+    for method in METHODS:
+        tr = simulate("ex1", params, method=method)
+        assert tr.status == "rope_unwound" and [e.name for e in tr.events] == ["rope_unwound"]
+        assert tr.t_final == 0.0

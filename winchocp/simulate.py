@@ -282,6 +282,8 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
             for te, j, e, loc in mine:
                 if stop is not None and te > stop[2][0]:
                     break
+                if stop is not None and e != stop[1] and dae.events[e].action != "continue":
+                    continue  # one stopping event: the first (two terminal ones at t = 0, say)
                 r.events.append(EventRecord(dae.events[e].name, te, float(loc[1][0]), float(loc[1][1])))
             if stop is None:
                 r.keep(T[i, 1:], X[i], r.work + Q[i], P[:-2, i], Z[i])
