@@ -52,6 +52,12 @@ SCENARIOS = {
     "slack-ex2-after-stall-pickup": ("ex2", {"v0": 10, "M": -15, "flux": "pickup"},
                                      ["stalled", "slack"], "slack"),
     "slack-ex4": ("ex4", {"x0": 15, "v0": -5, "M": -22, "alpha": 0.01}, ["slack"], "slack"),
+    # from rest at x0 = 0 just above m g r0: the oscillation is time-reversible and returns
+    # to x = 0 with v = 0 exactly (a graze, not rope_unwound); CVODES at rtol 1e-10 used to
+    # end it with rope_unwound at 11.898 s (found by an independent fuzz)
+    "graze-ex3": ("ex3", {"l": 56.79814558301812, "m": 77.49232342378966, "Mb": 35.96218374790618,
+                          "r0": 0.15457611424885373, "gr": 0.04167139608334305, "M": 118.52522913195793},
+                  ["stalled", "stalled"], "t_end"),
 }
 
 _RUNS: dict = {}
@@ -420,3 +426,14 @@ def test_one_stopping_event_when_two_happen_at_once():
         tr = simulate("ex1", params, method=method)
         assert tr.status == "rope_unwound" and [e.name for e in tr.events] == ["rope_unwound"]
         assert tr.t_final == 0.0
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_a_graze_at_the_default_tolerance(method):
+    """The graze-ex3 scenario at the default rtol 1e-10: the return to x = 0 is within the
+    integration tolerance of a tangency, so it is a bounce (IDAS and the reference agree);
+    a clear run-off (v = -8.3 m/s at x = 0, rope_unwound-paper) is still one."""
+    case, params, names, status = SCENARIOS["graze-ex3"]
+    tr = simulate(case, params, method=method)
+    assert [e.name for e in tr.events] == names and tr.status == status
+    assert simulate("ex2", {"M": 30, "x0": 60}, method=method).status == "rope_unwound"

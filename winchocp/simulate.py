@@ -266,6 +266,7 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
             j_stop = _stop_column(run_hits, dae.events, n)
             requests += [(i, e, j, s) for j, e, s in run_hits if j <= j_stop]
         located = _locate(dae, method, f_step, act, requests, T, XX, QQ, P, G, D, directions)
+        _drop_grazes(dae, requests, located, P, rtol, atol, act)
         by_run: dict[int, list] = {}
         for (i, e, j, _), loc in zip(requests, located):
             if loc is None and errors[i] is None:
@@ -310,6 +311,30 @@ def _stop_column(run_hits: list, events, n: int) -> int:
     switching event.  Every crossing up to it is located, hidden excursions included (one
     that the integration does not confirm must not hide a later sign change)."""
     return min((j for j, e, s in run_hits if s is None and events[e].action != "continue"), default=n)
+
+
+def _drop_grazes(dae: DAE, requests: list, located: list, P, rtol: float, atol: float, act) -> None:
+    """A position guard (x reaching 0 or l) that is met with the acceleration already
+    turning x back, so slowly that x would go past the guard by no more than the integration
+    tolerance of x (v^2 / 2|a| <= 10 (atol + rtol l)), is a graze: which side the computed
+    x ends up on is decided by the integration error.  It is dropped (marked False, as an
+    unconfirmed hidden excursion).  The case: a time-reversible oscillation from rest at
+    x0 = 0 (case 3 just above m g r0) returns to x = 0 with v = 0 exactly, and CVODES at
+    rtol 1e-10 took the return for rope_unwound in 18 of 33 random sets."""
+    cand = [q for q, ((i, e, _j, _s), loc) in enumerate(zip(requests, located))
+            if loc and dae.events[e].position]
+    if not cand:
+        return
+    t = np.array([located[q][0] for q in cand])
+    X = np.column_stack([located[q][1] for q in cand])
+    runs = [requests[q][0] for q in cand]
+    _, _, xd, _, _ = _guards(dae, t, X, P[:-2, runs])
+    length = P[dae.p_names.index("l"), runs]
+    for n, q in enumerate(cand):
+        d = dae.events[requests[q][1]].direction
+        v, a = xd[0, n], xd[1, n]
+        if d * a < 0 and v * v <= 2.0 * abs(a) * 10.0 * (atol + rtol * length[n]):
+            located[q] = False
 
 
 def _restart_side(g: np.ndarray, directions: np.ndarray, just_fired: set) -> None:

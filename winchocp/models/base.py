@@ -107,7 +107,9 @@ class EventSpec:
 
     ``direction``: -1 for a downward crossing, +1 upward.  ``action``: ``terminal`` ends the
     run (its name becomes the status), ``continue`` is only recorded, ``switch`` changes
-    the model's mode to ``to_mode`` and goes on.
+    the model's mode to ``to_mode`` and goes on.  ``position``: the guard is x minus a
+    constant, so its second derivative is the acceleration: a crossing that turns back
+    within the integration tolerance of x is a graze, not an event (see simulate).
     """
 
     name: str
@@ -116,6 +118,7 @@ class EventSpec:
     description: str
     guard: Callable[["Symbols", "Physics"], Any]
     to_mode: int | None = None
+    position: bool = False
 
 
 @dataclass(frozen=True)
@@ -181,9 +184,9 @@ class Model:
     def events(self) -> tuple[EventSpec, ...]:
         common = (
             EventSpec("fully_wound", +1, "terminal", "x reaches l: the whole rope is on the drum",
-                      lambda s, ph: s.x - s.p["l"]),
+                      lambda s, ph: s.x - s.p["l"], position=True),
             EventSpec("rope_unwound", -1, "terminal", "x reaches 0 while paying out",
-                      lambda s, ph: s.x),
+                      lambda s, ph: s.x, position=True),
             EventSpec("stalled", -1, "continue", "v crosses 0 downward", lambda s, ph: s.v),
             EventSpec("slack", -1, "terminal",
                       "tension per hanging mass S/ms crosses 0 downward (rigid-rope model invalid)",
