@@ -331,6 +331,62 @@ def test_infeasible_requests_are_explained():
         optimize("ex1", "time", params={"Mmax": -1})
 
 
+def test_a_short_final_bang_arc_after_the_taut_arc():
+    """Case 4 with taut_margin = 3 N/kg: near x = l the torque that holds S/ms = 3 falls
+    below -Mmax, and a 0.019 s arc at -80 N m ends the hoist -- shorter than an interval of
+    the first mesh, so the structure read was upper-taut, infeasible, and the refined uniform
+    mesh ended 1.4e-4 slow.  Reference: shooting over upper-taut-lower with the hand-written
+    equations (tests/reference.py), the junction where the taut torque reaches -Mmax."""
+    import reference as R
+    from scipy.integrate import solve_ivp
+    from scipy.optimize import fsolve
+
+    c, margin = R.Case("ex4", {}), 3.0
+    o = dict(rtol=1e-13, atol=1e-14, method="DOP853")
+
+    def arc(M, t0, t1, y0):
+        return solve_ivp(lambda t, y: [y[1], c.accel(t, y[0], y[1], M)], (t0, t1), y0, **o).y[:, -1]
+
+    def shoot(z):
+        t1, t2, T = z
+        y1 = arc(MMAX, 0.0, t1, [0.0, 0.0])
+        y2 = solve_ivp(lambda t, y: [y[1], margin - c.p["g"]], (t1, t2), y1, **o).y[:, -1]
+        a0 = c.accel(t2, y2[0], y2[1], 0.0)
+        M_taut = (margin - c.p["g"] - a0) / (c.accel(t2, y2[0], y2[1], 1.0) - a0)
+        y3 = arc(-MMAX, t2, T, y2)
+        return [y3[0] - c.p["l"], y3[1], M_taut + MMAX]
+    t1, t2, T_ref = fsolve(shoot, [1.0, 2.9, 2.93], xtol=1e-13)
+    res = optimize("ex4", "time", params={"taut_margin": margin})
+    assert [a[0] for a in res.arcs] == ["upper", "taut", "lower"]
+    assert abs(res.T - T_ref) / T_ref < 1e-8
+    assert abs(res.switching_times[-1] - t2) < 1e-6
+    _check_verified(res)
+
+
+def test_lowering_needs_more_than_the_holding_torque_at_the_target():
+    """Paying the rope out to x = 0 and stopping there needs a > 0 at the end, a torque above
+    m g r = 49.05 N m (case 1): Mmax = 30 ran IPOPT into its iteration limit."""
+    with pytest.raises(InfeasibleError, match="holds the rope at the target") as info:
+        optimize("ex1", "time", params={"x0": 20.0, "target": 0.0, "Mmax": 30.0})
+    assert info.value.name == "Mmax" and f"{m * g * r:.6g}" in str(info.value)
+
+
+def test_case2_speed_that_must_cross_and_come_back_is_refused():
+    """From x0 = 55 m at 10 m/s towards l - h = 60 m with the target at 50 m: even -80 N m
+    cannot stop the rope before the end leaves the ground (stopping distance ~6.5 m); the
+    two crossings are not modelled, and this is said (was Maximum_Iterations_Exceeded)."""
+    with pytest.raises(InfeasibleError, match="at most one crossing") as info:
+        optimize("ex2", "time", params={"x0": 55.0, "v0": 10.0, "target": 50.0})
+    assert info.value.name == "v0"
+    assert optimize("ex2", "time", params={"x0": 55.0, "v0": 10.0, "target": 70.0}).status == "optimal"
+
+
+def test_uniform_mesh_only_states_no_tolerance():
+    res = optimize("ex1", "time", refine=False, verify_result=False)
+    assert res.tolerances == {} and "refine=False" in res.message
+    assert "not re-simulated" in res.verification.message
+
+
 def test_torque_that_cannot_hoist_beyond_the_start_is_explained():
     """Above the holding torque at x0 but below what the whole hoist needs: case 4's
     threshold (40.2538 N m) and the maximum of case 3's gravity torque (49.0528 N m).  Full

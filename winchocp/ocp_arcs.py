@@ -167,6 +167,16 @@ def _with_taut_junctions(struct):
     return [tuple(a) for a in out]
 
 
+def _with_final_bang(struct, kind: str):
+    """The structure with a short bang arc (``kind``, a tenth of the last arc) appended."""
+    out = [list(a) for a in struct]
+    last = out[-1]
+    dt = 0.1 * (last[3] - last[2])
+    last[3] -= dt
+    out.append([last[0], kind, last[3], last[3] + dt, 1])
+    return [tuple(a) for a in out]
+
+
 def _arcs_from_structure(struct, control: str, free_min: int = ARC_INTERVALS) -> list[Arc]:
     arcs = []
     for mode, kind, _t0, _t1, n in struct:

@@ -149,6 +149,25 @@ def _check_reachable(model, values, options, Mmax: float, target: float) -> None
                               "torque bounded by Mmax hoists higher (full torque does best)")
 
 
+def _check_no_crossing(model, values, options, Mmax: float, xs: float) -> None:
+    """Case 2 with x0 and the target on the same side of x = l - h is solved as one phase.
+    An initial speed that carries the rope end across l - h before the hardest braking
+    within Mmax can stop it needs the sequence there and back, which is not modelled:
+    refused with the reason."""
+    from .simulate import simulate
+
+    v0 = values["v0"]
+    run = simulate(model.name, {**values, **options, "M": -math.copysign(Mmax, v0)}, method="cvodes",
+                   t_end=model.t_end, raise_on_failure=False)
+    switches = [e for e in run.events if e.name in ("ground_cleared", "ground_touched")]
+    stall = run.event("stalled") or run.event("drum_reversed")
+    if switches and (stall is None or switches[0].t < stall.t):
+        raise InfeasibleError("v0", f"v0 = {v0:g} m/s carries the rope across x = l - h = {xs:g} m "
+                              f"before a torque of {Mmax:g} N m can stop it, so the hoist would cross "
+                              "it and come back; optimize models at most one crossing (ground, then "
+                              "hanging, or back): start slower or farther from l - h")
+
+
 def _setup(case, objective, params, bounds) -> Problem:
     if objective not in OBJECTIVES:
         raise ParameterError("objective", f"{objective!r} is not an objective", " or ".join(OBJECTIVES))
@@ -203,6 +222,16 @@ def _setup(case, objective, params, bounds) -> Problem:
         raise InfeasibleError("Mmax", f"Mmax = {Mmax:g} N m does not exceed the torque needed to "
                               f"hold the rope at x0 = {x0:g} m, {M_hold:.6g} N m"
                               f"{extra_txt.get(model.name, '')}: the rope cannot be lifted")
+    if target < x0 or (target == x0 and v0 != 0.0):
+        # coming to rest at the target from above needs a > 0 there: a torque above the one
+        # that holds the rope at the target (at t = 0; in case 4 it only grows with t)
+        mode_t = dae.initial_mode(dict(values, x0=target), target, 0.0, lambda: -1.0)
+        a_t, dadM_t = _torque_response(model, dae, values, mode_t, 0.0, target, 0.0)
+        hold_t = -a_t / dadM_t
+        if Mmax <= hold_t * (1 + 1e-12):
+            raise InfeasibleError("Mmax", f"Mmax = {Mmax:g} N m does not exceed the torque that holds "
+                                  f"the rope at the target x = {target:g} m, {hold_t:.6g} N m: a "
+                                  "rope paid out to there cannot be brought to rest")
     if (x0 == 0.0 and v0 < 0.0) or (x0 == l and v0 > 0.0):
         raise InfeasibleError("v0", f"v0 = {v0:g} m/s at x0 = {x0:g} m leaves the rope's range at "
                               f"once (0 <= x <= l = {l:g} m), whatever the torque")
@@ -215,6 +244,8 @@ def _setup(case, objective, params, bounds) -> Problem:
             modes.append(1)
         elif mode0 == 1 and target < xs:
             modes.append(0)
+        if v0 != 0.0 and len(modes) == 1:
+            _check_no_crossing(model, values, options, Mmax, xs)
     return Problem(case=model.name, model=model, objective=objective, values=values,
                    options=options, option_key=model.option_key(options), Mmax=Mmax, T=T,
                    target=target, margin=margin, v_max=v_max, dM_max=dM_max, modes=tuple(modes),

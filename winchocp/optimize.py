@@ -71,8 +71,8 @@ from .ocp_parts import Arc, ArcSolution, Solution
 from .ocp_problem import (DEFAULT_MMAX, DEFAULT_T, OBJECTIVES, OCP_PARAMETERS, Problem, _setup,
                           default_T, ocp_parameters)
 from .ocp_arcs import (CONTROL_KINDS, INTERIOR_KINDS, _arcs_from_structure, _bang_bang_junctions,
-                       _equidistributed, _simplify, _structure, _uniform, _with_taut_junctions,
-                       projection_error)
+                       _equidistributed, _simplify, _structure, _uniform, _with_final_bang,
+                       _with_taut_junctions, projection_error)
 from .ocp_guess import Guess, simulated_guess, solution_guess
 from .ocp_verify import verify
 from .errors import InfeasibleError, ParameterError
@@ -250,6 +250,10 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
         best, ver, converged, refinements = _refine(pr, best, degree, tol, state_tol, path_tol,
                                                     max_refinements, max_intervals, verify_result, log)
     tr_f, sol_f, _ = best
+    if not sol_f.success:
+        log.message = (f"the first solve failed ({sol_f.status}): the result is IPOPT's last "
+                       "iterate, not a solution. " + log.message)
+        converged = False
     if verify_result and ver is None:
         ver = verify(pr, sol_f, degree)
         if "failure" in ver:
@@ -258,11 +262,14 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     if ver is None:
         ver = dict(x_error=math.nan, v_error=math.nan, max_path_violation=math.nan,
                    failure="not re-simulated (verify_result=False)")
+    if refine:
+        tolerances = dict(tol=_objective_tol(tol, sol_f), state_tol=state_tol, path_tol=path_tol)
+    else:   # nothing was asked of the mesh: the result is the uniform mesh's optimum
+        tolerances = {}
+        log.message += "uniform mesh only (refine=False): its discretisation error was not estimated. "
     wall = time.perf_counter() - t_start
     return _result(OptimalResult, pr, tr_f, sol_f, degree, refinements, log.iterations, wall,
-                   log.solve_s, ver, converged, dict(tol=_objective_tol(tol, sol_f), state_tol=state_tol,
-                                                     path_tol=path_tol), log.history,
-                   log.message.strip())
+                   log.solve_s, ver, converged, tolerances, log.history, log.message.strip())
 
 
 @dataclass
@@ -322,10 +329,18 @@ def _structured_solve(pr: Problem, first: tuple, degree: int, control: str, log:
             fracs2[i] = _free_fracs_from(sol, t0, t1, arcs2[i].intervals)
     tr2, sol2 = _solve(pr, arcs2, fracs2, g2, durs2, degree, warm=sol)
     log.record("structured", arcs2, sol2, arcs=[(a.kind, a.mode) for a in arcs2])
-    if not sol2.success and _bang_bang_junctions(struct):
+    retries = []
+    if _bang_bang_junctions(struct):
         # a bang-bang switch may hide a short S = 0 arc (braking harder than the hanging
-        # rope can follow): try the structure with it
-        struct3 = _with_taut_junctions(struct)
+        # rope can follow)
+        retries.append(_with_taut_junctions(struct))
+    if struct[-1][1] == "taut":
+        # the torque that holds S/ms = margin may leave its bound at the very end (near
+        # x = l), in a bang arc shorter than an interval of the first mesh
+        retries.append(_with_final_bang(struct, "lower" if pr.target > pr.values["x0"] else "upper"))
+    for struct3 in retries:
+        if sol2.success:
+            break
         arcs3 = _arcs_from_structure(struct3, control)
         fracs3 = _uniform(arcs3)
         tr3, sol3 = _solve(pr, arcs3, fracs3, g2, [t1 - t0 for _m, _k, t0, t1, _n in struct3],
@@ -438,8 +453,14 @@ def _refine(pr: Problem, best: tuple, degree: int, tol, state_tol: float, path_t
                                 "by the integrator and the conditioning of the open-loop hoist). ")
                 break
     else:
-        log.message += (f"mesh tolerances not met after {max_refinements} refinements "
-                        f"(objective error estimate {est:.2g}, tol {_objective_tol(tol, sol_c):g}). ")
+        if est <= _objective_tol(tol, sol_c) and ver is not None:  # the objective converged
+            log.message += (f"the re-simulation missed its tolerances after {max_refinements} "
+                            f"refinements (x_error {ver['x_error']:.2g} m, v_error "
+                            f"{ver['v_error']:.2g} m/s against state_tol {state_tol:g}; path "
+                            f"violation {ver['max_path_violation']:.2g} against path_tol {path_tol:g}). ")
+        else:
+            log.message += (f"mesh tolerances not met after {max_refinements} refinements "
+                            f"(objective error estimate {est:.2g}, tol {_objective_tol(tol, sol_c):g}). ")
     return (tr_c, sol_c, fr_c), ver, converged, refinements
 
 

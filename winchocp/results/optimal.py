@@ -39,7 +39,8 @@ class Verification:
 @dataclass(frozen=True)
 class MeshInfo:
     """The final mesh: total ``intervals``, collocation ``degree``, number of ``refinements``;
-    ``first_intervals``: the uniform mesh asked for (the ``intervals`` argument)."""
+    ``first_intervals``: the first, uniform mesh (the ``intervals`` argument; case 2 gives
+    each of its two phases at least 5)."""
 
     intervals: int
     degree: int
