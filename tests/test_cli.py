@@ -399,6 +399,18 @@ def test_reproduce_invalid_case_file_names_file(capsys, tmp_path, text, word):
     assert rc == 2 and len(err.splitlines()) == 1 and "odd.toml" in err and word in err
 
 
+def test_reproduce_plots_any_quantity_of_a_run(capsys, tmp_path):
+    """The case-file check accepts every quantity of a run (work, mode, the case's extra
+    outputs); the plot labels the ones it has no text for by their names (it raised KeyError)."""
+    folder = tmp_path / "cases"
+    folder.mkdir()
+    (folder / "w.toml").write_text('figure = "w"\ntitle = "work"\ncase = "ex1"\ny = "work"\nt_end = 2.0\n'
+                                   '[[runs]]\nparams = {}\n')
+    rc, _, err = run(capsys, "reproduce", "--out", tmp_path / "o", "--cases", folder)
+    assert rc == 0, err
+    assert (tmp_path / "o" / "w.png").stat().st_size > 1000
+
+
 def test_reproduce_unknown_only(capsys, tmp_path):
     rc, _, err = run(capsys, "reproduce", "--out", tmp_path, "--cases", CASES_DIR, "--only", "fig3")
     assert rc == 2 and len(err.splitlines()) == 1 and "fig3" in err and "did you mean 'fig03'" in err

@@ -55,6 +55,11 @@ SCENARIOS = {
     # from rest at x0 = 0 just above m g r0: the oscillation is time-reversible and returns
     # to x = 0 with v = 0 exactly (a graze, not rope_unwound); CVODES at rtol 1e-10 used to
     # end it with rope_unwound at 11.898 s (found by an independent fuzz)
+    # the same at other data, on a 40 s run: a graze at 12.7 s was the stretch's first
+    # stopping crossing, and once dropped it hid the stall after it (review)
+    "graze-ex3-long": ("ex3", {"l": 53.25099338657844, "m": 14.390254579953776, "Mb": 33.892073468774456,
+                               "r0": 0.13290145329482025, "gr": 0.025005879859865673, "M": 19.07142810527443},
+                       ["stalled", "stalled"], "t_end"),
     "graze-ex3": ("ex3", {"l": 56.79814558301812, "m": 77.49232342378966, "Mb": 35.96218374790618,
                           "r0": 0.15457611424885373, "gr": 0.04167139608334305, "M": 118.52522913195793},
                   ["stalled", "stalled"], "t_end"),

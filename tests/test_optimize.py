@@ -366,7 +366,7 @@ def test_a_short_final_bang_arc_after_the_taut_arc():
 def test_lowering_needs_more_than_the_holding_torque_at_the_target():
     """Paying the rope out to x = 0 and stopping there needs a > 0 at the end, a torque above
     m g r = 49.05 N m (case 1): Mmax = 30 ran IPOPT into its iteration limit."""
-    with pytest.raises(InfeasibleError, match="holds the rope at the target") as info:
+    with pytest.raises(InfeasibleError, match="at or below the target") as info:
         optimize("ex1", "time", params={"x0": 20.0, "target": 0.0, "Mmax": 30.0})
     assert info.value.name == "Mmax" and f"{m * g * r:.6g}" in str(info.value)
 
@@ -385,6 +385,20 @@ def test_uniform_mesh_only_states_no_tolerance():
     res = optimize("ex1", "time", refine=False, verify_result=False)
     assert res.tolerances == {} and "refine=False" in res.message
     assert "not re-simulated" in res.verification.message
+    res = optimize("ex1", "time", verify_result=False)
+    assert set(res.tolerances) == {"tol"} and "not re-simulated" in res.message
+
+
+def test_review_regressions():
+    """From a review of this session's changes: case 2 moving away from l - h is not taken
+    for a crossing (v crosses 0 upwards: no 'stalled' event tells the stop); the second
+    reading of the structure also serves piecewise-linear torques."""
+    res = optimize("ex2", "time", params={"x0": 30.0, "v0": -1.0, "target": 20.0})
+    assert res.status == "optimal"
+    _check_verified(res)
+    res = optimize("ex1", "time", params={"v_max": 0.5}, control="linear")
+    assert [a[0] for a in res.arcs] == ["upper", "speed", "taut"]
+    assert abs(res.T - reference_time_vmax(0.5)) / res.T < 1e-8
 
 
 def test_torque_that_cannot_hoist_beyond_the_start_is_explained():

@@ -248,7 +248,8 @@ def test_cli_threshold_json(capsys):
                                    "--set", "gr=0.5"],
                                   ["sweep", "ex3", "--param", "gr", "--from", "0.01", "--to", "0.02",
                                    "--num", "1000000000"],
-                                  ["threshold", "ex1", "--max-torque", "nan"]])
+                                  ["threshold", "ex1", "--max-torque", "nan"],
+                                  ["sweep", "ex1", "--param", "M", "--from", "1", "--to", "2", "--num", "2"]])
 def test_cli_bad_input_exit_2(argv, capsys):
     assert main(argv) == 2
     out, err = capsys.readouterr()

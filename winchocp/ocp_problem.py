@@ -11,6 +11,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from .ocp_parts import dae_functions
 from .errors import InfeasibleError, ParameterError
 from .models import get_model
@@ -160,8 +162,9 @@ def _check_no_crossing(model, values, options, Mmax: float, xs: float) -> None:
     run = simulate(model.name, {**values, **options, "M": -math.copysign(Mmax, v0)}, method="cvodes",
                    t_end=model.t_end, raise_on_failure=False)
     switches = [e for e in run.events if e.name in ("ground_cleared", "ground_touched")]
-    stall = run.event("stalled") or run.event("drum_reversed")
-    if switches and (stall is None or switches[0].t < stall.t):
+    turned = np.flatnonzero(run.v * v0 <= 0.0)   # braked to a stop (v changes sign)
+    t_stop = float(run.t[turned[0]]) if turned.size else math.inf
+    if switches and switches[0].t < t_stop:
         raise InfeasibleError("v0", f"v0 = {v0:g} m/s carries the rope across x = l - h = {xs:g} m "
                               f"before a torque of {Mmax:g} N m can stop it, so the hoist would cross "
                               "it and come back; optimize models at most one crossing (ground, then "
@@ -223,15 +226,21 @@ def _setup(case, objective, params, bounds) -> Problem:
                               f"hold the rope at x0 = {x0:g} m, {M_hold:.6g} N m"
                               f"{extra_txt.get(model.name, '')}: the rope cannot be lifted")
     if target < x0 or (target == x0 and v0 != 0.0):
-        # coming to rest at the target from above needs a > 0 there: a torque above the one
-        # that holds the rope at the target (at t = 0; in case 4 it only grows with t)
-        mode_t = dae.initial_mode(dict(values, x0=target), target, 0.0, lambda: -1.0)
-        a_t, dadM_t = _torque_response(model, dae, values, mode_t, 0.0, target, 0.0)
-        hold_t = -a_t / dadM_t
-        if Mmax <= hold_t * (1 + 1e-12):
+        # paying out and coming to rest at the target needs a > 0 somewhere at or below it
+        # (arriving from above, or turning back up below it): a torque above the smallest
+        # holding torque on [0, target] (at t = 0; in case 4 it only grows with t)
+        xs_ = np.unique(np.append(np.linspace(0.0, target, 41), target))
+        holds = []
+        for xq in xs_:
+            mode_q = dae.initial_mode(dict(values, x0=xq), xq, 0.0, lambda: -1.0)
+            a_q, dadM_q = _torque_response(model, dae, values, mode_q, 0.0, xq, 0.0)
+            holds.append(-a_q / dadM_q)
+        k = int(np.argmin(holds))
+        if Mmax <= holds[k] * (1 + 1e-12):
             raise InfeasibleError("Mmax", f"Mmax = {Mmax:g} N m does not exceed the torque that holds "
-                                  f"the rope at the target x = {target:g} m, {hold_t:.6g} N m: a "
-                                  "rope paid out to there cannot be brought to rest")
+                                  f"the rope anywhere at or below the target x = {target:g} m (the "
+                                  f"least, at x = {xs_[k]:.6g} m: {holds[k]:.6g} N m): a rope paid "
+                                  "out to there cannot be brought to rest")
     if (x0 == 0.0 and v0 < 0.0) or (x0 == l and v0 > 0.0):
         raise InfeasibleError("v0", f"v0 = {v0:g} m/s at x0 = {x0:g} m leaves the rope's range at "
                               f"once (0 <= x <= l = {l:g} m), whatever the torque")

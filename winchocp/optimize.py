@@ -262,11 +262,15 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     if ver is None:
         ver = dict(x_error=math.nan, v_error=math.nan, max_path_violation=math.nan,
                    failure="not re-simulated (verify_result=False)")
+    tolerances = {}
     if refine:
-        tolerances = dict(tol=_objective_tol(tol, sol_f), state_tol=state_tol, path_tol=path_tol)
+        tolerances["tol"] = _objective_tol(tol, sol_f)
     else:   # nothing was asked of the mesh: the result is the uniform mesh's optimum
-        tolerances = {}
         log.message += "uniform mesh only (refine=False): its discretisation error was not estimated. "
+    if verify_result:
+        tolerances.update(state_tol=state_tol, path_tol=path_tol)
+    else:
+        log.message += "not re-simulated (verify_result=False). "
     wall = time.perf_counter() - t_start
     return _result(OptimalResult, pr, tr_f, sol_f, degree, refinements, log.iterations, wall,
                    log.solve_s, ver, converged, tolerances, log.history, log.message.strip())
@@ -337,7 +341,8 @@ def _structured_solve(pr: Problem, first: tuple, degree: int, control: str, log:
     if struct[-1][1] == "taut":
         # the torque that holds S/ms = margin may leave its bound at the very end (near
         # x = l), in a bang arc shorter than an interval of the first mesh
-        retries.append(_with_final_bang(struct, "lower" if pr.target > pr.values["x0"] else "upper"))
+        up = pr.target > pr.values["x0"] or (pr.target == pr.values["x0"] and pr.values["v0"] < 0)
+        retries.append(_with_final_bang(struct, "lower" if up else "upper"))  # braking the final approach
     for struct3 in retries:
         if sol2.success:
             break
@@ -348,7 +353,7 @@ def _structured_solve(pr: Problem, first: tuple, degree: int, control: str, log:
         log.record("structured", arcs3, sol3, arcs=[(a.kind, a.mode) for a in arcs3])
         if sol3.success:
             arcs2, tr2, sol2, fracs2 = arcs3, tr3, sol3, fracs3
-    if sol2.success and pr.objective == "time" and any(a.kind == "free" for a in arcs2):
+    if sol2.success and pr.objective == "time" and any(a.kind in INTERIOR_KINDS for a in arcs2):
         # a short arc the first mesh could not resolve (the acceleration to v_max, say) is a
         # free arc of its own now, on its own mesh: read the structure once more
         better = _restructured(pr, tr2, sol2, degree, control, log)
@@ -365,7 +370,7 @@ def _restructured(pr: Problem, tr, sol: Solution, degree: int, control: str, log
     """The re-solve with the structure read from a structured solution, if it has fewer free
     arcs and succeeds; else None."""
     struct = _simplify(_structure(pr, sol, degree))
-    if sum(kind == "free" for _m, kind, *_ in struct) >= sum(a.arc.kind == "free" for a in sol.arcs):
+    if sum(kind == "free" for _m, kind, *_ in struct) >= sum(a.arc.kind in INTERIOR_KINDS for a in sol.arcs):
         return None
     arcs = _arcs_from_structure(struct, control)
     fracs = _uniform(arcs)

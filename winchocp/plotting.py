@@ -15,6 +15,11 @@ LABELS = {
 }
 
 
+def axis_label(name: str) -> str:
+    """The axis label of a quantity (its name where none is written)."""
+    return LABELS.get(name, name)
+
+
 def _pyplot():
     import matplotlib
 
@@ -45,11 +50,11 @@ def plot_trajectory(traj, path) -> Path:
     fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), sharex=True)
     for ax, name in zip(axes.flat, ("x", "v", "S", "omega")):
         ax.plot(traj.t, series(traj, name), lw=1.4)
-        ax.set_ylabel(LABELS[name])
+        ax.set_ylabel(axis_label(name))
         ax.grid(alpha=0.3)
         _mark_events(ax, traj)
     for ax in axes[1]:
-        ax.set_xlabel(LABELS["t"])
+        ax.set_xlabel(axis_label("t"))
     opts = ", ".join(f"{k}={v}" for k, v in traj.options.items())
     fig.suptitle(f"case {traj.case} ({traj.method}{', ' + opts if opts else ''}): {traj.status} "
                  f"at t = {traj.t_final:.4g} s", fontsize=10)
@@ -67,10 +72,10 @@ def plot_figure(spec, trajectories, path) -> Path:
     for run, traj in zip(spec.runs, trajectories):
         for k, name in enumerate(spec.y):
             style = run.style if len(spec.y) == 1 else spec.styles[k % len(spec.styles)]
-            label = run.label if len(spec.y) == 1 else f"{LABELS[name].split(',')[0]} ({run.label})"
+            label = run.label if len(spec.y) == 1 else f"{axis_label(name).split(',')[0]} ({run.label})"
             ax.plot(series(traj, spec.x), series(traj, name), style, lw=1.5, label=label)
-    ax.set_xlabel(LABELS[spec.x])
-    ax.set_ylabel(spec.ylabel or LABELS[spec.y[0]])
+    ax.set_xlabel(axis_label(spec.x))
+    ax.set_ylabel(spec.ylabel or axis_label(spec.y[0]))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(f"Fig. {spec.figure}: {spec.title}", fontsize=10)

@@ -256,17 +256,25 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
                 suppress[k, e] = True
         sel = slice(None) if len(ok) == len(act) else ok  # a slice as a rule: views, not copies
         hits = crossings(G[:, sel], D[:, sel], np.diff(T[sel], axis=1), directions, inclusive, suppress, every)
-        requests = []  # (run, event, column before the crossing, hidden-excursion hint)
-        for i, run_hits in zip(ok, hits):
-            # a switch to the mode the run is in is no event (its guard may sit at zero)
-            run_hits = [q for q in run_hits if not (dae.events[q[1]].action == "switch"
-                                                    and dae.events[q[1]].to_mode == act[i].mode)]
+        # a switch to the mode the run is in is no event (its guard may sit at zero)
+        todo = {i: [q for q in run_hits if not (dae.events[q[1]].action == "switch"
+                                                and dae.events[q[1]].to_mode == act[i].mode)]
+                for i, run_hits in zip(ok, hits)}
+        requests, located = [], []  # (run, event, column before the crossing, hint); result
+        while todo:
             # everything up to the grid interval of the first stopping event; which of the
             # events in that interval comes first is known only once they are located
-            j_stop = _stop_column(run_hits, dae.events, n)
-            requests += [(i, e, j, s) for j, e, s in run_hits if j <= j_stop]
-        located = _locate(dae, method, f_step, act, requests, T, XX, QQ, P, G, D, directions)
-        _drop_grazes(dae, requests, located, P, rtol, atol, act)
+            batch = []
+            for i, rest in todo.items():
+                j_stop = _stop_column(rest, dae.events, n)
+                batch += [(i, e, j, s) for j, e, s in rest if j <= j_stop]
+                todo[i] = [q for q in rest if q[0] > j_stop]
+            found = _locate(dae, method, f_step, act, batch, T, XX, QQ, P, G, D, directions)
+            _drop_grazes(dae, batch, found, P, rtol, atol, act)
+            requests += batch
+            located += found
+            # a run whose stopping crossings all turned out grazes looks further on
+            todo = {i: rest for i, rest in todo.items() if rest and _all_stops_grazed(i, batch, found, dae.events)}
         by_run: dict[int, list] = {}
         for (i, e, j, _), loc in zip(requests, located):
             if loc is None and errors[i] is None:
@@ -313,9 +321,19 @@ def _stop_column(run_hits: list, events, n: int) -> int:
     return min((j for j, e, s in run_hits if s is None and events[e].action != "continue"), default=n)
 
 
+def _all_stops_grazed(i: int, batch: list, found: list, events) -> bool:
+    """Did run ``i``'s located stopping crossings of this round all turn out grazes (False),
+    with no failure (None) among its locations?"""
+    mine = [(e, loc) for (k, e, _j, _s), loc in zip(batch, found) if k == i]
+    if any(loc is None for _e, loc in mine):
+        return False
+    stops = [loc for e, loc in mine if events[e].action != "continue"]
+    return bool(stops) and not any(stops)
+
+
 def _drop_grazes(dae: DAE, requests: list, located: list, P, rtol: float, atol: float, act) -> None:
-    """A position guard (x reaching 0 or l) that is met with the acceleration already
-    turning x back, so slowly that x would go past the guard by no more than the integration
+    """A position guard (x reaching 0, ``rope_unwound``) that is met with the acceleration
+    already turning x back, so slowly that x would go past it by no more than the integration
     tolerance of x (v^2 / 2|a| <= 10 (atol + rtol l)), is a graze: which side the computed
     x ends up on is decided by the integration error.  It is dropped (marked False, as an
     unconfirmed hidden excursion).  The case: a time-reversible oscillation from rest at

@@ -71,7 +71,10 @@ def sweep(case, param: str, values, sets: dict | None = None, progress=None,
     if param in model.option_map:
         raise ParameterError("--param", f"{param!r} is an option, not a numeric parameter",
                              ", ".join(n for n in model.parameter_map if n not in ("M", "v0")))
-    if param not in model.parameter_map or param in ("M", "v0"):
+    if param in ("M", "v0"):
+        raise ParameterError("--param", f"{param} cannot be swept ({'the unknown of the threshold' if param == 'M' else 'the threshold starts from rest'})",
+                             ", ".join(n for n in model.parameter_map if n not in ("M", "v0")))
+    if param not in model.parameter_map:
         from ..errors import unknown_name
 
         raise unknown_name(f"sweep parameter of case {model.name}", param,

@@ -107,9 +107,9 @@ class EventSpec:
 
     ``direction``: -1 for a downward crossing, +1 upward.  ``action``: ``terminal`` ends the
     run (its name becomes the status), ``continue`` is only recorded, ``switch`` changes
-    the model's mode to ``to_mode`` and goes on.  ``position``: the guard is x minus a
-    constant, so its second derivative is the acceleration: a crossing that turns back
-    within the integration tolerance of x is a graze, not an event (see simulate).
+    the model's mode to ``to_mode`` and goes on.  ``position``: the guard is x itself, so its
+    second derivative is the acceleration: a crossing that turns back within the
+    integration tolerance of x is a graze, not an event (see simulate._drop_grazes).
     """
 
     name: str
@@ -183,8 +183,9 @@ class Model:
     @cached_property
     def events(self) -> tuple[EventSpec, ...]:
         common = (
+            # (no graze rule for fully_wound: an optimal hoist replayed reaches l at rest by design)
             EventSpec("fully_wound", +1, "terminal", "x reaches l: the whole rope is on the drum",
-                      lambda s, ph: s.x - s.p["l"], position=True),
+                      lambda s, ph: s.x - s.p["l"]),
             EventSpec("rope_unwound", -1, "terminal", "x reaches 0 while paying out",
                       lambda s, ph: s.x, position=True),
             EventSpec("stalled", -1, "continue", "v crosses 0 downward", lambda s, ph: s.v),
