@@ -123,7 +123,10 @@ class OptimalResult:
         """Model output ``name`` (``x``, ``v``, ``M``, ``S`` or any DAE output) at times ``t``
         (s; an array of any shape, or a float for a scalar) from the collocation polynomials.
         At a torque step (an interval boundary or an arc junction) the right limit, as on the
-        grid.  Times outside [0, T] or not finite raise ParameterError."""
+        grid.  On a boundary arc (taut, speed) M is the collocation polynomial of the torque
+        that holds the constraint; between nodes it can miss the constraint by ~1e-5 (the
+        verification replays the holding torque itself).  Times outside [0, T] or not finite
+        raise ParameterError."""
         if self._sampler is None:
             raise RuntimeError("this result carries no sampler")
         return self._sampler(name, t)
