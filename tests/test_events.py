@@ -442,3 +442,14 @@ def test_a_graze_at_the_default_tolerance(method):
     tr = simulate(case, params, method=method)
     assert [e.name for e in tr.events] == names and tr.status == status
     assert simulate("ex2", {"M": 30, "x0": 60}, method=method).status == "rope_unwound"
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_rest_at_x0_0_just_above_the_static_torque_in_case4(method):
+    """M = ms g r0 (1 + 1e-6) from rest at x = 0: the radius grows, the gravity torque with
+    it, and the rope rises ~1e-24 m before it runs off (~0.35 us; x is then far below atol).
+    The start, at rest with a > 0, was taken for a graze and dropped: x ran to -14.8 m."""
+    M = 0.1 * 20 * 9.81 * (1 + 1e-6)
+    tr = simulate("ex4", {"M": M}, method=method)
+    assert tr.status == "rope_unwound" and tr.t_final < 0.01
+    assert tr.x.min() > -1e-9

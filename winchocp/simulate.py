@@ -351,7 +351,9 @@ def _drop_grazes(dae: DAE, requests: list, located: list, P, rtol: float, atol: 
     for n, q in enumerate(cand):
         d = dae.events[requests[q][1]].direction
         v, a = xd[0, n], xd[1, n]
-        if d * a < 0 and v * v <= 2.0 * abs(a) * 10.0 * (atol + rtol * length[n]):
+        # moving past the guard (not at rest on it: a start at x = 0 from rest that the
+        # growing gravity torque pulls down at once is rope_unwound at the start)
+        if d * v > 0 and d * a < 0 and v * v <= 2.0 * abs(a) * 10.0 * (atol + rtol * length[n]):
             located[q] = False
 
 
