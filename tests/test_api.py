@@ -188,6 +188,7 @@ BAD = [
     ("ex1", {}, {"n_points": 1}, "n_points"),
     ("ex1", [("M", 50)], {}, "params"), ("ex1", "M=50", {}, "params"),
     ("ex1", {}, {"t_end": True}, "t_end"), ("ex1", {}, {"rtol": True}, "rtol"),
+    ("ex1", {}, {"atol": 1e-200}, "atol"),  # IDAS never returned (found by a final check)
 ]
 
 

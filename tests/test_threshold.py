@@ -258,6 +258,15 @@ def test_cli_bad_input_exit_2(argv, capsys):
     assert "M* =" not in err  # nothing was solved before the input was rejected
 
 
+def test_cli_sweep_counts_the_points_without_a_threshold(tmp_path, capsys):
+    """gr 0.043 and 0.05 have thresholds above 52 N m: their rows are NaN with the reason,
+    and the summary says how many (it said '6 thresholds written')."""
+    argv = ["sweep", "ex3", "--param", "gr", "--from", "0.015", "--to", "0.05", "--num", "6",
+            "--max-torque", "52", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    assert "(2 without a threshold in reach" in capsys.readouterr().out
+
+
 def test_cli_max_torque(capsys):
     """--max-torque sets the upper end of the search: below m g r = 49.05 N m (case 1) there
     is no threshold; above it the answer does not depend on it."""

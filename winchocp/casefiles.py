@@ -1,4 +1,4 @@
-"""Case files: one TOML file per figure in ``cases/`` (see ``cases/README.md``).
+"""Case files: one TOML file per figure in ``cases/``.
 
 A file names the case, the runs (label, parameters and options, line style) and what is
 plotted.  ``kind = "simulate"`` (default) simulates every run; ``kind = "optimize"`` solves

@@ -25,6 +25,8 @@ from .parallel import parallel_map, worker_count
 from .results.trajectory import (EventRecord, SolverStats, Trajectory, pack_trajectories,
                                  unpack_trajectories)
 
+#: smallest absolute tolerance accepted (m, m/s): far below any physical use
+ATOL_MIN = 1e-30
 _MIN_SCAN = 200  # events are found on the output grid: never coarser than a stretch / 200
 #: stretches per span, the span being the case's default t_end (or t_end if shorter): a long
 #: t_end does not coarsen the output grid.  Past a terminal event the integrator runs to the
@@ -151,6 +153,9 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
         raise ParameterError("method", f"{method!r} is not a known integrator", " or ".join(METHODS))
     rtol = _check_setting("rtol", rtol, 0.0, 1.0)
     atol = _check_setting("atol", atol, 0.0, 1.0)
+    if atol < ATOL_MIN:  # IDAS was seen never to return below ~1e-200 (case 1)
+        raise ParameterError("atol", f"{atol!r} is below what the integrators resolve on these "
+                             "states (metres and m/s)", f"a number with {ATOL_MIN:g} <= atol < 1")
     schedule = None if torque is None else _torque_schedule(torque)
     if t_end is None:
         t_end = model.t_end if schedule is None else float(schedule[0][-1])

@@ -14,7 +14,7 @@ def register(sub) -> None:
                        description="Simulate every case file (one per figure), write one PNG "
                        "per figure and a table of the key numbers (event times, final speeds).")
     p.add_argument("--out", type=out_folder, required=True, help="output folder for PNGs and tables")
-    p.add_argument("--cases", type=Path, default=None, help="folder of case files (default: ./cases)")
+    p.add_argument("--cases", type=Path, default=None, help="folder of case files (default: ./cases if there is one, else the case files installed with the package)")
     p.add_argument("--only", action="append", default=[], metavar="STEM",
                    help="only this case file (name without .toml; repeatable)")
     p.set_defaults(func=run_reproduce)

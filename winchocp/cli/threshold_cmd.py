@@ -176,5 +176,7 @@ def run_sweep(args) -> int:
     csv = write_atomic(stem.with_suffix(".csv"), to_csv(rows))
     png = plot_sweep(rows, model.name, args.param, stem.with_suffix(".png"),
                      model.parameter_map[args.param].unit)
-    print(f"{len(rows)} thresholds written to {csv} and {png}")
+    missing = sum(not math.isfinite(r["threshold"]) for r in rows)
+    note = f" ({missing} without a threshold in reach: see the error column)" if missing else ""
+    print(f"{len(rows)} thresholds written to {csv} and {png}{note}")
     return 0
