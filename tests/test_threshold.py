@@ -258,6 +258,16 @@ def test_cli_bad_input_exit_2(argv, capsys):
     assert "M* =" not in err  # nothing was solved before the input was rejected
 
 
+def test_sweep_downwards_into_the_static_range_stays_cheap():
+    """Continuation from an x-domain neighbour into a static point (ex3, gr 0.05 -> 0.015):
+    Newton is given a few steps before the survey takes over (it took 30 integrations)."""
+    from winchocp.cli.threshold_cmd import sweep
+
+    rows = sweep("ex3", "gr", np.linspace(0.05, 0.015, 4))
+    assert rows[-1]["method"] == "static" and rows[-1]["threshold"] == pytest.approx(20 * 9.81 * 0.25, rel=1e-12)
+    assert max(r["integrations"] for r in rows) <= 12
+
+
 def test_cli_sweep_counts_the_points_without_a_threshold(tmp_path, capsys):
     """gr 0.043 and 0.05 have thresholds above 52 N m: their rows are NaN with the reason,
     and the summary says how many (it said '6 thresholds written')."""

@@ -107,13 +107,13 @@ class _Solve:
                 return w, dw, mode
         return w, dw, mode
 
-    def newton_x(self, M, X, xa=None, xb=None):
+    def newton_x(self, M, X, xa=None, xb=None, maxiter: int = 60):
         """Newton on (M, x*) for [w(x*), dw/dx(x*)] = 0, x* kept in the bracket (xa, xb).
 
         Returns M*, x*, |w| at the last evaluation and the last step in M.
         """
         xa, xb = self.x0 if xa is None else xa, self.l if xb is None else xb
-        for _ in range(60):
+        for _ in range(maxiter):
             w, wM, mode = self.chain_x(M, X)
             self.iterations += 1
             self.history.append(M)
@@ -148,7 +148,8 @@ class _Solve:
         if start is not None and start.method == "x-domain":  # continuation: Newton first
             try:
                 X = start.touching["x"] + self.predict(start, start.touching_sensitivities)
-                M, X, res, step = self.newton_x(start.threshold + self.predict(start), X)
+                # a few steps: a neighbour that has turned static is better found by the survey
+                M, X, res, step = self.newton_x(start.threshold + self.predict(start), X, maxiter=8)
                 if M > Ms * (1 + 1e-9):
                     return self._settle_x(M, X, res, step)
             except (IntegrationError, np.linalg.LinAlgError):
