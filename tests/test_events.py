@@ -453,3 +453,12 @@ def test_rest_at_x0_0_just_above_the_static_torque_in_case4(method):
     tr = simulate("ex4", {"M": M}, method=method)
     assert tr.status == "rope_unwound" and tr.t_final < 0.01
     assert tr.x.min() > -1e-9
+
+
+def test_a_very_long_t_end_costs_stretches_in_log_of_its_length():
+    """t_end = 1e6 s (the bisection benchmark's crawl just above the static torque of case
+    2): stretches after the first double with the run's length, so the run takes tens of
+    integrator calls, not 25,000 stretches of 40 s (the bisection took 46 s for 34 runs)."""
+    tr = simulate("ex2", {"M": 49.05 * (1 + 1e-9)}, method="cvodes", t_end=1e6)
+    assert tr.status == "fully_wound"
+    assert tr.stats.integrator_calls <= 100 and tr.t.size <= 10_000

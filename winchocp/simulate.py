@@ -29,8 +29,9 @@ from .results.trajectory import (EventRecord, SolverStats, Trajectory, pack_traj
 ATOL_MIN = 1e-30
 _MIN_SCAN = 200  # events are found on the output grid: never coarser than a stretch / 200
 #: stretches per span, the span being the case's default t_end (or t_end if shorter): a long
-#: t_end does not coarsen the output grid.  Past a terminal event the integrator runs to the
-#: end of its stretch harmlessly (x clamped to the rope).
+#: t_end does not coarsen the grid of a short run; later stretches double with the run's
+#: length (see _Run.span).  Past a terminal event the integrator runs to the end of its
+#: stretch harmlessly (x clamped to the rope).
 _STRETCHES = 1
 
 
@@ -63,11 +64,13 @@ class _Run:
         return model.p_vector(vals, self.mode)
 
     def span(self, stretch: float) -> float:
-        """Length of the next stretch: cut at the next torque break and at t_end."""
+        """Length of the next stretch: ``stretch``, or the time the run has lasted if longer
+        (a long run costs stretches in proportion to log(t_end), not t_end, and its grid
+        stays dense relative to its length), cut at the next torque break and at t_end."""
         while True:
             seg = int(np.searchsorted(self.breaks, self.t, side="right") - 1)
             nxt = self.breaks[seg + 1] if seg + 1 < len(self.breaks) - 1 else self.t_end
-            end = min(self.t + min(stretch, self.max_span), nxt, self.t_end)
+            end = min(self.t + min(max(stretch, self.t), self.max_span), nxt, self.t_end)
             if end < self.t_end and end - self.t < 1e-12 * max(1.0, abs(end)):
                 self.t = end  # within round-off of a torque break: land on it exactly
                 continue
