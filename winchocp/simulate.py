@@ -282,7 +282,8 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
             requests += batch
             located += found
             # a run whose stopping crossings all turned out grazes looks further on
-            todo = {i: rest for i, rest in todo.items() if rest and _all_stops_grazed(i, batch, found, dae.events)}
+            grazed = _stops_all_grazed(batch, found, dae.events)
+            todo = {i: rest for i, rest in todo.items() if rest and grazed.get(i, False)}
         by_run: dict[int, list] = {}
         for (i, e, j, _), loc in zip(requests, located):
             if loc is None and errors[i] is None:
@@ -329,14 +330,16 @@ def _stop_column(run_hits: list, events, n: int) -> int:
     return min((j for j, e, s in run_hits if s is None and events[e].action != "continue"), default=n)
 
 
-def _all_stops_grazed(i: int, batch: list, found: list, events) -> bool:
-    """Did run ``i``'s located stopping crossings of this round all turn out grazes (False),
-    with no failure (None) among its locations?"""
-    mine = [(e, loc) for (k, e, _j, _s), loc in zip(batch, found) if k == i]
-    if any(loc is None for _e, loc in mine):
-        return False
-    stops = [loc for e, loc in mine if events[e].action != "continue"]
-    return bool(stops) and not any(stops)
+def _stops_all_grazed(batch: list, found: list, events) -> dict:
+    """Per run of this round: did its located stopping crossings all turn out grazes (False),
+    with no failure (None) among its locations?  (One pass over the batch.)"""
+    failed, stops = set(), {}
+    for (i, e, _j, _s), loc in zip(batch, found):
+        if loc is None:
+            failed.add(i)
+        elif events[e].action != "continue":
+            stops.setdefault(i, []).append(loc)
+    return {i: i not in failed and not any(locs) for i, locs in stops.items()}
 
 
 def _drop_grazes(dae: DAE, requests: list, located: list, P, rtol: float, atol: float, act) -> None:
