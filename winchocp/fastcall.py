@@ -48,19 +48,24 @@ class Buffered:
             self.buffer.set_arg(i, memoryview(a))
         for i, r in enumerate(self.res):
             self.buffer.set_res(i, memoryview(r))
+        # the views a call writes through and reads from (made once: a view costs ~1 us)
+        self._in = [(a.T, a.T.shape if a.ndim == 2 and 1 in a.shape else None) for a in self.args]
+        self._out = [(r.T, sc) for r, sc in zip(self.res, self.scatter)]
 
     def __call__(self, *inputs) -> list[np.ndarray]:
         if not self.required <= len(inputs) <= len(self.args):
             raise TypeError(f"{self.f.name()} takes {self.required} to {len(self.args)} inputs, "
                             f"{len(inputs)} given")
-        for a, value in zip(self.args, inputs):
-            if np.ndim(value) == 1 and a.ndim == 2 and 1 in a.shape:  # a vector for a column or row
-                value = np.reshape(value, a.T.shape)
-            a.T[...] = value
+        for (view, vector_shape), value in zip(self._in, inputs):
+            if vector_shape is not None:
+                value = np.asarray(value)
+                if value.ndim == 1:  # a vector for a column or row
+                    value = value.reshape(vector_shape)
+            view[...] = value
         self.trigger()
         if self.buffer.ret():  # a Map over threads reports a failed column here, not by raising
             raise RuntimeError(f"Evaluation of {self.f.name()} failed")
-        return [r.T.copy() if sc is None else _dense(r, *sc) for r, sc in zip(self.res, self.scatter)]
+        return [view.copy() if sc is None else _dense(view, *sc) for view, sc in self._out]
 
     def stats(self) -> dict:
         return self.buffer.stats()

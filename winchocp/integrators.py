@@ -105,7 +105,7 @@ def run_batch(f: ca.Function, dae: DAE, method: str, x0, p, stats: list | None =
     """Integrate B stretches in one mapped call.
 
     ``x0`` is (2, B), ``p`` (P + 2, B).  Returns ``X`` (B, 2, n), ``Z`` (B, n; the
-    integrator's own S, NaN for CVODES), ``W`` (B, n; the work since the start of the
+    integrator's own S; None for CVODES), ``W`` (B, n; the work since the start of the
     stretch) and a list with the exception of every stretch that failed (None where it
     succeeded).  A failure of the mapped call is narrowed down by integrating the stretches
     one by one.  ``stats`` (one dict per stretch) counts the calls and, with
@@ -136,13 +136,15 @@ def run_batch(f: ca.Function, dae: DAE, method: str, x0, p, stats: list | None =
                 sl = slice(k * n, (k + 1) * n)
                 xk, zk, wk, ek = run_batch(f, dae, method, x0[:, k:k + 1], p[:, k:k + 1],
                                            None if stats is None else stats[k:k + 1], count_steps)
-                XW[:2, sl], XW[2, sl], Z[:, sl], errors[k] = xk[0], wk[0], zk[0], ek[0]
+                XW[:2, sl], XW[2, sl], errors[k] = xk[0], wk[0], ek[0]
+                if zk is not None:
+                    Z[:, sl] = zk[0]
     if stats is not None:
         for s in stats:
             s["integrator_calls"] += 1
     X = XW[:2].reshape(2, batch, n).transpose(1, 0, 2)
     W = XW[2].reshape(batch, n)
-    Z = np.full((batch, n), np.nan) if method != "idas" else Z.reshape(batch, n)  # CVODES has no S
+    Z = Z.reshape(batch, n) if method == "idas" else None  # CVODES has no S
     return X, Z, W, errors
 
 

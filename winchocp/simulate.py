@@ -304,7 +304,7 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
                     continue  # one stopping event: the first (two terminal ones at t = 0, say)
                 r.events.append(EventRecord(dae.events[e].name, te, float(loc[1][0]), float(loc[1][1])))
             if stop is None:
-                r.keep(T[i, 1:], X[i], r.work + Q[i], P[:-2, i], Z[i])
+                r.keep(T[i, 1:], X[i], r.work + Q[i], P[:-2, i], None if Z is None else Z[i])
                 r.t, r.x, r.work = r.target, X[i][:, -1].copy(), r.work + Q[i, -1]
                 if r.t >= r.t_end:
                     r.status, r.message = "t_end", f"reached t_end = {r.t_end:g} s"
@@ -312,7 +312,7 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
             j, e, (te, xe, we) = stop
             keep = T[i, 1:j + 1] < te
             r.keep(T[i, 1:j + 1][keep], X[i][:, :j][:, keep], r.work + Q[i, :j][keep], P[:-2, i],
-                   Z[i, :j][keep])
+                   None if Z is None else Z[i, :j][keep])
             r.work += QQ[i, j] + we
             r.keep(te, xe, r.work, P[:-2, i])
             r.t, r.x = te, xe.copy()
