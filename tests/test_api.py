@@ -189,6 +189,11 @@ BAD = [
     ("ex1", [("M", 50)], {}, "params"), ("ex1", "M=50", {}, "params"),
     ("ex1", {}, {"t_end": True}, "t_end"), ("ex1", {}, {"rtol": True}, "rtol"),
     ("ex1", {}, {"atol": 1e-200}, "atol"),  # IDAS never returned (found by a final check)
+    # found by an independent audit: a string t_end was read as a number, a billion output
+    # points were allocated (14 GB and counting), an infinite torque break was blamed on t_end
+    ("ex1", {}, {"t_end": "5"}, "t_end"), ("ex1", {}, {"rtol": "1e-8"}, "rtol"),
+    ("ex1", {}, {"n_points": 10**9}, "n_points"),
+    ("ex1", {}, {"torque": ([0.0, math.inf], [50.0])}, "torque"),
 ]
 
 

@@ -43,6 +43,11 @@ SCENARIOS = {
     # in the first output interval; once only rope_unwound was seen, and at t = 0
     "ex4-just-above-holding": ("ex4", {"M": 19.7}, ["drum_reversed", "stalled", "rope_unwound"],
                                "rope_unwound"),
+    # closer still: the rope rises 5 nm, turns back at 2 ms and runs off at 3.06 ms; the
+    # secant on the first-interval bracket crept from its low end 2 us a step, ran out of
+    # iterations and rope_unwound was reported at the grid point t = 0.05 s with x = v = 0
+    # (an independent fuzz)
+    "ex4-nm-rise": ("ex4", {"M": 19.64}, ["drum_reversed", "stalled", "rope_unwound"], "rope_unwound"),
     # slack: S/ms = a + g + f crosses 0 downward
     "slack-ex1-paying-out": ("ex1", {"x0": 10, "v0": -5, "M": -20}, ["slack"], "slack"),
     # winding fast against a strong negative torque: the flux force rho v^2 falls with v
@@ -331,6 +336,52 @@ def test_hermite_guess_is_the_first_root_of_the_cubic():
         dh = lambda s: (s - r[1]) * (s - r[2]) + (s - r[0]) * (s - r[2]) + (s - r[0]) * (s - r[1])  # noqa: E731
         guess = hermite_root([t0], [t0 + dt], [h(0.0)], [h(1.0)], [dh(0.0) / dt], [dh(1.0) / dt])[0]
         assert guess == pytest.approx(t0 + r[0] * dt, abs=1e-9 * dt + 1e-12)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_a_rope_resting_fully_wound_is_no_event(method):
+    """Case 4 fully wound at rest with M = 0: S = ms (g + a) = 0 and a = M / J = 0, so x stays
+    at l.  Round-off speeds of 1e-16 m/s used to end the run with fully_wound at the first
+    grid point (0.05 s with IDAS, 0.033 s with CVODES; an independent audit); cases 1-3 ran
+    to t_end.  A positive torque still winds past l at once."""
+    tr = simulate("ex4", {"x0": 20.0, "M": 0.0}, method=method)
+    assert tr.status == "t_end" and "fully_wound" not in [e.name for e in tr.events]
+    tol = 10 * (1e-12 + 1e-10 * 20.0)  # the integration tolerance of x (default rtol, atol)
+    assert np.max(np.abs(tr.x - 20.0)) < tol and np.max(np.abs(tr.v)) < tol
+    tr = simulate("ex4", {"x0": 20.0, "M": 5.0}, method=method)
+    assert tr.status == "fully_wound" and tr.t_final == 0.0
+
+
+def test_root_location_does_not_creep_on_a_curved_guard():
+    """A guard far from linear on its bracket (a dip of -4e-9 next to a rise to 1e-4): Newton
+    leaves the bracket and the secant creeps from its low end; bisection takes over, and the
+    root is found, not left at the bracket's end after the last iteration."""
+    from winchocp.events import locate
+    root = 0.003
+    h = lambda t: (t - root) * t * t  # noqa: E731
+    dh = lambda t: 3 * t * t - 2 * root * t  # noqa: E731
+    calls = []
+
+    def evaluate(idx, t):
+        calls.append(t.copy())
+        return h(t), dh(t), [("point", float(v)) for v in t]
+
+    t_lo, t_hi = np.array([0.002]), np.array([0.05])
+    t, payload, delta, failed = locate(evaluate, t_lo, t_hi, h(t_lo), h(t_hi), dh(t_lo), dh(t_hi),
+                                       [None], np.array([1e-13]))
+    assert not failed[0] and payload[0] is not None
+    assert t[0] == pytest.approx(root, abs=1e-12)
+    assert len(calls) <= 40
+
+
+def test_an_unfinished_root_search_is_a_failure():
+    """Out of iterations, the bracket's far end is no crossing time: the search failed."""
+    from winchocp.events import locate
+    evaluate = lambda idx, t: (np.sin(50.0 * t) - 0.5, np.zeros_like(t), [None] * t.size)  # noqa: E731
+    *_, failed = locate(evaluate, np.array([0.0]), np.array([0.02]), np.array([-0.5]),
+                        np.array([np.sin(1.0) - 0.5]), np.array([0.0]), np.array([0.0]), [None],
+                        np.array([1e-13]), maxiter=3)
+    assert failed[0]
 
 
 @pytest.mark.parametrize("method", METHODS)

@@ -191,6 +191,8 @@ def locate(evaluate: Callable, t_lo: np.ndarray, t_hi: np.ndarray, h_lo: np.ndar
         if at_start[k]:  # already past at the start, or at zero and moving on past it
             t_out[k], payload[k] = lo[k], None
     guess = hermite_root(t_lo, t_hi, h_lo, h_hi, d_lo, d_hi).tolist()
+    width = [hi[k] - lo[k] for k in range(count)]
+    slow = [0] * count  # iterations in a row that did not halve the bracket
     for _ in range(maxiter):
         idx = [k for k in range(count) if not done[k]]
         if not idx:
@@ -214,11 +216,18 @@ def locate(evaluate: Callable, t_lo: np.ndarray, t_hi: np.ndarray, h_lo: np.ndar
                 done[k] = True
                 t_out[k], payload[k], delta[k] = tn, pay[n], 0.0
                 continue
+            slow[k] = slow[k] + 1 if hi[k] - lo[k] > 0.5 * width[k] else 0
+            width[k] = hi[k] - lo[k]
             nxt = tn + step
             if not (lo[k] < nxt < hi[k]):  # Newton left the bracket: secant on it
                 nxt = hi[k] - hhi[k] * (hi[k] - lo[k]) / (hhi[k] - hlo[k])
-                if not (lo[k] < nxt < hi[k]):
-                    nxt = 0.5 * (lo[k] + hi[k])
+            if slow[k] >= 2 or not (lo[k] < nxt < hi[k]):
+                # the secant creeps from one end when the guard is far from linear on the
+                # bracket (a rope rising 5 nm before it runs off): bisection then
+                nxt, slow[k] = 0.5 * (lo[k] + hi[k]), 0
             guess[k] = nxt
+    for k in range(count):
+        if not done[k]:  # not converged: no crossing time to report
+            failed[k] = True
     t_out, delta, failed = np.array(t_out), np.array(delta), np.array(failed, dtype=bool)
     return t_out, payload, delta, failed

@@ -27,6 +27,8 @@ from .results.trajectory import (EventRecord, SolverStats, Trajectory, pack_traj
 
 #: smallest absolute tolerance accepted (m, m/s): far below any physical use
 ATOL_MIN = 1e-30
+#: most output intervals per span accepted (each costs ~100 bytes per array and run)
+MAX_POINTS = 1_000_000
 _MIN_SCAN = 200  # events are found on the output grid: never coarser than a stretch / 200
 #: stretches per span, the span being the case's default t_end (or t_end if shorter): a long
 #: t_end does not coarsen the grid of a short run; later stretches double with the run's
@@ -87,7 +89,7 @@ class _Run:
 
 def _check_setting(name: str, value: Any, low: float, high: float) -> float:
     allowed = f"a number with {low:g} < {name} < {high:g}"
-    if isinstance(value, (bool, np.bool_)):
+    if isinstance(value, (bool, np.bool_, str, bytes)):  # float("5") would pass
         raise ParameterError(name, f"{value!r} is not a number", allowed)
     try:
         value = float(value)
@@ -105,9 +107,10 @@ def _torque_schedule(torque) -> tuple[np.ndarray, np.ndarray]:
     except (TypeError, ValueError, IndexError):
         breaks = values = np.zeros(0)
     ok = (breaks.ndim == 1 and breaks.size >= 2 and values.shape == (breaks.size - 1,)
-          and np.all(np.diff(breaks) > 0) and np.all(np.isfinite(values)) and breaks[0] == 0)
+          and np.all(np.diff(breaks) > 0) and np.all(np.isfinite(values)) and breaks[0] == 0
+          and np.all(np.isfinite(breaks)))
     if not ok:
-        raise ParameterError("torque", "expected (t_breaks, values): t_breaks increasing from 0, "
+        raise ParameterError("torque", "expected (t_breaks, values): finite t_breaks increasing from 0, "
                              "one finite torque per interval", "len(values) == len(t_breaks) - 1")
     return breaks, values
 
@@ -126,7 +129,8 @@ def simulate(case, params: Mapping[str, Any] | None = None, *, method: str = "id
     torque ``M`` by a piecewise-constant one (``values[i]`` on ``[t_breaks[i], t_breaks[i+1])``,
     the last value held; ``t_end`` then defaults to ``t_breaks[-1]``).  ``n_points``: output
     intervals per span of the case's default ``t_end`` (or of ``t_end`` if shorter); values
-    below 200 give 200 (events are detected on this grid; event points are added).  An integrator failure raises
+    below 200 give 200 (events are detected on this grid; the points of a terminal event and of
+    mode switches are added, recorded events are in ``events``).  An integrator failure raises
     :class:`~winchocp.errors.IntegrationError` carrying the partial trajectory
     (``raise_on_failure=False`` returns it with status ``failed``).
     """
@@ -163,8 +167,10 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
     if t_end is None:
         t_end = model.t_end if schedule is None else float(schedule[0][-1])
     t_end = _check_setting("t_end", t_end, 0.0, math.inf)
-    if isinstance(n_points, bool) or not isinstance(n_points, (int, np.integer)) or n_points < 2:
-        raise ParameterError("n_points", f"{n_points!r} is not an integer >= 2", "an integer >= 2")
+    if (isinstance(n_points, bool) or not isinstance(n_points, (int, np.integer))
+            or not 2 <= n_points <= MAX_POINTS):
+        raise ParameterError("n_points", f"{n_points!r} is not an integer from 2 to {MAX_POINTS:,}",
+                             f"an integer with 2 <= n_points <= {MAX_POINTS:,}")
     if isinstance(param_sets, Mapping):
         raise ParameterError("param_sets", "expected a sequence of parameter mappings", "[{...}, ...]")
     param_sets = list(param_sets)  # read once (it may be an iterator)
@@ -343,13 +349,21 @@ def _stops_all_grazed(batch: list, found: list, events) -> dict:
 
 
 def _drop_grazes(dae: DAE, requests: list, located: list, P, rtol: float, atol: float, act) -> None:
-    """A position guard (x reaching 0, ``rope_unwound``) that is met with the acceleration
-    already turning x back, so slowly that x would go past it by no more than the integration
-    tolerance of x (v^2 / 2|a| <= 10 (atol + rtol l)), is a graze: which side the computed
-    x ends up on is decided by the integration error.  It is dropped (marked False, as an
-    unconfirmed hidden excursion).  The case: a time-reversible oscillation from rest at
-    x0 = 0 (case 3 just above m g r0) returns to x = 0 with v = 0 exactly, and CVODES at
-    rtol 1e-10 took the return for rope_unwound in 18 of 33 random sets."""
+    """Position crossings that the integration cannot tell from staying on the bound are
+    dropped (marked False, as an unconfirmed hidden excursion):
+
+    - a graze (events with ``grazes``: x reaching 0, ``rope_unwound``): met with the
+      acceleration already turning x back, so slowly that x would go past the bound by no
+      more than the integration tolerance of x (v^2 / 2|a| <= 10 (atol + rtol l)): which side
+      the computed x ends up on is decided by the integration error.  The case: a
+      time-reversible oscillation from rest at x0 = 0 (case 3 just above m g r0) returns to
+      x = 0 with v = 0 exactly, and CVODES at rtol 1e-10 took the return for rope_unwound in
+      18 of 33 random sets.
+    - a rest on the bound (every position event): speed and acceleration so small that x
+      would not move past it by that tolerance in the rest of the run (|v| T + |a| T^2 / 2,
+      T = t_end - t).  The case: case 4 fully wound at rest with M = 0, where round-off
+      speeds of 1e-16 m/s ended the run with fully_wound at the first grid point (0.05 s with
+      IDAS, 0.033 s with CVODES; an independent fuzz)."""
     cand = [q for q, ((i, e, _j, _s), loc) in enumerate(zip(requests, located))
             if loc and dae.events[e].position]
     if not cand:
@@ -360,11 +374,15 @@ def _drop_grazes(dae: DAE, requests: list, located: list, P, rtol: float, atol: 
     _, _, xd, _, _ = _guards(dae, t, X, P[:-2, runs])
     length = P[dae.p_names.index("l"), runs]
     for n, q in enumerate(cand):
-        d = dae.events[requests[q][1]].direction
-        v, a = xd[0, n], xd[1, n]
+        spec = dae.events[requests[q][1]]
+        d, v, a = spec.direction, xd[0, n], xd[1, n]
+        tol = 10.0 * (atol + rtol * length[n])
+        rest = max(act[runs[n]].t_end - t[n], 0.0)
+        if abs(v) * rest + 0.5 * abs(a) * rest * rest <= tol:
+            located[q] = False
         # moving past the guard (not at rest on it: a start at x = 0 from rest that the
         # growing gravity torque pulls down at once is rope_unwound at the start)
-        if d * v > 0 and d * a < 0 and v * v <= 2.0 * abs(a) * 10.0 * (atol + rtol * length[n]):
+        elif spec.grazes and d * v > 0 and d * a < 0 and v * v <= 2.0 * abs(a) * tol:
             located[q] = False
 
 

@@ -107,9 +107,10 @@ class EventSpec:
 
     ``direction``: -1 for a downward crossing, +1 upward.  ``action``: ``terminal`` ends the
     run (its name becomes the status), ``continue`` is only recorded, ``switch`` changes
-    the model's mode to ``to_mode`` and goes on.  ``position``: the guard is x itself, so its
-    second derivative is the acceleration: a crossing that turns back within the
-    integration tolerance of x is a graze, not an event (see simulate._drop_grazes).
+    the model's mode to ``to_mode`` and goes on.  ``position``: the guard is x less a
+    constant, so its rates are v and a: a crossing at which x would not move past the bound
+    by the integration tolerance in the rest of the run is no event; with ``grazes``, neither
+    is one that turns back within that tolerance (see simulate._drop_grazes).
     """
 
     name: str
@@ -119,6 +120,7 @@ class EventSpec:
     guard: Callable[["Symbols", "Physics"], Any]
     to_mode: int | None = None
     position: bool = False
+    grazes: bool = True
 
 
 @dataclass(frozen=True)
@@ -185,7 +187,7 @@ class Model:
         common = (
             # (no graze rule for fully_wound: an optimal hoist replayed reaches l at rest by design)
             EventSpec("fully_wound", +1, "terminal", "x reaches l: the whole rope is on the drum",
-                      lambda s, ph: s.x - s.p["l"]),
+                      lambda s, ph: s.x - s.p["l"], position=True, grazes=False),
             EventSpec("rope_unwound", -1, "terminal", "x reaches 0 while paying out",
                       lambda s, ph: s.x, position=True),
             EventSpec("stalled", -1, "continue", "v crosses 0 downward", lambda s, ph: s.v),
