@@ -345,7 +345,7 @@ def test_a_rope_resting_fully_wound_is_no_event(method):
     grid point (0.05 s with IDAS, 0.033 s with CVODES; an independent audit); cases 1-3 ran
     to t_end.  A positive torque still winds past l at once."""
     tr = simulate("ex4", {"x0": 20.0, "M": 0.0}, method=method)
-    assert tr.status == "t_end" and "fully_wound" not in [e.name for e in tr.events]
+    assert tr.status == "t_end" and tr.events == ()  # (IDAS's round-off speeds made a 'stall')
     tol = 10 * (1e-12 + 1e-10 * 20.0)  # the integration tolerance of x (default rtol, atol)
     assert np.max(np.abs(tr.x - 20.0)) < tol and np.max(np.abs(tr.v)) < tol
     tr = simulate("ex4", {"x0": 20.0, "M": 5.0}, method=method)

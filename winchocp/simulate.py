@@ -363,9 +363,12 @@ def _drop_grazes(dae: DAE, requests: list, located: list, P, rtol: float, atol: 
       would not move past it by that tolerance in the rest of the run (|v| T + |a| T^2 / 2,
       T = t_end - t).  The case: case 4 fully wound at rest with M = 0, where round-off
       speeds of 1e-16 m/s ended the run with fully_wound at the first grid point (0.05 s with
-      IDAS, 0.033 s with CVODES; an independent fuzz)."""
+      IDAS, 0.033 s with CVODES; an independent fuzz).
+    - likewise a speed crossing (``speed`` events: ``stalled``) with an acceleration that
+      would not change v by its tolerance in the rest of the run (|a| T <= 10 atol): the
+      same rope at rest, where IDAS's round-off speeds crossed 0 and made a 'stall'."""
     cand = [q for q, ((i, e, _j, _s), loc) in enumerate(zip(requests, located))
-            if loc and dae.events[e].position]
+            if loc and (dae.events[e].position or dae.events[e].speed)]
     if not cand:
         return
     t = np.array([located[q][0] for q in cand])
@@ -378,7 +381,10 @@ def _drop_grazes(dae: DAE, requests: list, located: list, P, rtol: float, atol: 
         d, v, a = spec.direction, xd[0, n], xd[1, n]
         tol = 10.0 * (atol + rtol * length[n])
         rest = max(act[runs[n]].t_end - t[n], 0.0)
-        if abs(v) * rest + 0.5 * abs(a) * rest * rest <= tol:
+        if spec.speed:
+            if abs(a) * rest <= 10.0 * atol:
+                located[q] = False
+        elif abs(v) * rest + 0.5 * abs(a) * rest * rest <= tol:
             located[q] = False
         # moving past the guard (not at rest on it: a start at x = 0 from rest that the
         # growing gravity torque pulls down at once is rope_unwound at the start)

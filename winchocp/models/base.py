@@ -110,7 +110,9 @@ class EventSpec:
     the model's mode to ``to_mode`` and goes on.  ``position``: the guard is x less a
     constant, so its rates are v and a: a crossing at which x would not move past the bound
     by the integration tolerance in the rest of the run is no event; with ``grazes``, neither
-    is one that turns back within that tolerance (see simulate._drop_grazes).
+    is one that turns back within that tolerance.  ``speed``: the guard is v, its rate a: a
+    crossing at which v would not change by its tolerance in the rest of the run is no event
+    (see simulate._drop_grazes).
     """
 
     name: str
@@ -121,6 +123,7 @@ class EventSpec:
     to_mode: int | None = None
     position: bool = False
     grazes: bool = True
+    speed: bool = False
 
 
 @dataclass(frozen=True)
@@ -190,7 +193,7 @@ class Model:
                       lambda s, ph: s.x - s.p["l"], position=True, grazes=False),
             EventSpec("rope_unwound", -1, "terminal", "x reaches 0 while paying out",
                       lambda s, ph: s.x, position=True),
-            EventSpec("stalled", -1, "continue", "v crosses 0 downward", lambda s, ph: s.v),
+            EventSpec("stalled", -1, "continue", "v crosses 0 downward", lambda s, ph: s.v, speed=True),
             EventSpec("slack", -1, "terminal",
                       "tension per hanging mass S/ms crosses 0 downward (rigid-rope model invalid)",
                       lambda s, ph: s.a + s.p["g"] + ph.f),
