@@ -315,7 +315,7 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
                 if r.t >= r.t_end:
                     r.status, r.message = "t_end", f"reached t_end = {r.t_end:g} s"
                 continue
-            j, e, (te, xe, we) = stop
+            j, e, (te, xe, we, _) = stop
             keep = T[i, 1:j + 1] < te
             r.keep(T[i, 1:j + 1][keep], X[i][:, :j][:, keep], r.work + Q[i, :j][keep], P[:-2, i],
                    None if Z is None else Z[i, :j][keep])
@@ -372,9 +372,15 @@ def _drop_grazes(dae: DAE, requests: list, located: list, P, rtol: float, atol: 
     if not cand:
         return
     t = np.array([located[q][0] for q in cand])
-    X = np.column_stack([located[q][1] for q in cand])
     runs = [requests[q][0] for q in cand]
-    _, _, xd, _, _ = _guards(dae, t, X, P[:-2, runs])
+    xd = np.zeros((2, len(cand)))
+    unknown = [n for n, q in enumerate(cand) if located[q][3] is None]  # a crossing at a grid point
+    for n, q in enumerate(cand):
+        if located[q][3] is not None:
+            xd[:, n] = located[q][3]
+    if unknown:
+        X = np.column_stack([located[cand[n]][1] for n in unknown])
+        xd[:, unknown] = _guards(dae, t[unknown], X, P[:-2, [runs[n] for n in unknown]])[2]
     length = P[dae.p_names.index("l"), runs]
     for n, q in enumerate(cand):
         spec = dae.events[requests[q][1]]
@@ -406,7 +412,8 @@ def _restart_side(g: np.ndarray, directions: np.ndarray, just_fired: set) -> Non
 
 
 def _locate(dae, method, f_step, act, requests, T, XX, QQ, P, G, D, directions):
-    """Locate every requested crossing: (t, x, work since the grid point), None on failure."""
+    """Locate every requested crossing: (t, x, work since the grid point, x' there or None),
+    None on failure."""
     if not requests:
         return []
     ri, ei, ji = (np.array(c) for c in list(zip(*requests))[:3])
@@ -470,11 +477,12 @@ def _locate(dae, method, f_step, act, requests, T, XX, QQ, P, G, D, directions):
         elif failed[k] or pre_failed[k]:
             out.append(None)
         elif pay is None:  # the crossing is the grid point itself
-            out.append((float(t_ev[k]), x_lo[:, k].copy(), 0.0))
+            out.append((float(t_ev[k]), x_lo[:, k].copy(), 0.0, None))
         else:  # Taylor step of length delta from the integrated point
             x, w, xd, xdd, pw = pay
             dt = delta[k]
-            out.append((float(t_ev[k]), np.asarray(x + xd * dt + 0.5 * xdd * dt * dt, float), float(w + pw * dt)))
+            out.append((float(t_ev[k]), np.asarray(x + xd * dt + 0.5 * xdd * dt * dt, float), float(w + pw * dt),
+                        np.asarray(xd + xdd * dt, float)))
     return out
 
 
