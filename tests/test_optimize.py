@@ -389,6 +389,44 @@ def test_uniform_mesh_only_states_no_tolerance():
     assert set(res.tolerances) == {"tol"} and "not re-simulated" in res.message
 
 
+def test_a_uniform_mesh_that_misses_the_state_tolerance_is_not_optimal():
+    """refine=False states state_tol and path_tol when it re-simulates, and a result that
+    misses them is not 'optimal': 5 intervals for case 1 effort end 0.11 m off target and 8%
+    above the true optimum (found by an independent audit: it was reported optimal)."""
+    J_ref, _ = reference_effort(8.0)
+    res = optimize("ex1", "effort", intervals=5, refine=False)
+    assert res.objective_value > 1.05 * J_ref
+    assert set(res.tolerances) == {"state_tol", "path_tol"}
+    assert res.verification.x_error > res.tolerances["state_tol"]
+    assert not res.converged and res.status != "optimal" and "misses its tolerances" in res.message
+    res = optimize("ex1", "effort", refine=False)  # 100 intervals: the replay meets them
+    assert res.converged and res.status == "optimal"
+    assert res.verification.x_error <= res.tolerances["state_tol"]
+
+
+@pytest.mark.parametrize("kwargs, name", [({"state_tol": 0}, "state_tol"), ({"tol": -1.0}, "tol"),
+                                          ({"path_tol": math.nan}, "path_tol"), ({"tol": "1e-3"}, "tol"),
+                                          ({"max_refinements": -1}, "max_refinements"),
+                                          ({"max_intervals": 1.5}, "max_intervals")])
+def test_bad_solver_settings_are_named(kwargs, name):
+    """(state_tol = 0 raised ZeroDivisionError, tol = -1 was accepted: an independent audit)"""
+    with pytest.raises(ParameterError) as info:
+        optimize("ex1", "time", **kwargs)
+    assert info.value.name == name
+
+
+def test_an_ipopt_failure_no_check_explains_is_returned_not_blamed_on_Mmax():
+    """taut_margin = 9.8 N/kg leaves case 1 0.01 m/s^2 of braking: feasible (an independent
+    shooting gives T* = 63.309 s), but IPOPT declares the first solve infeasible from the
+    simulated guess.  That used to be raised as bad input naming Mmax (CLI exit 2); it is
+    returned as a failed solve that says so, without replaying the failed iterate (which
+    took minutes)."""
+    res = optimize("ex1", "time", params={"taut_margin": 9.8})
+    assert not res.converged and res.status != "optimal"
+    assert "may be feasible" in res.message
+    assert res.verification.message == "not re-simulated (the solve failed)"
+
+
 def test_review_regressions():
     """From a review of this session's changes: case 2 moving away from l - h is not taken
     for a crossing (v crosses 0 upwards: no 'stalled' event tells the stop); the second

@@ -34,6 +34,7 @@ _MAP_CACHE_SIZE = 32
 _OVERFLOW = 1e100
 _STAMP = re.compile(r"CasADi - \d{4}-\d\d-\d\d \d\d:\d\d:\d\d")
 _STDERR_SINK = None
+_MESSAGES_KEPT = 5
 
 
 def integrator(dae: DAE, method: str, rtol: float, atol: float, n: int) -> ca.Function:
@@ -212,5 +213,7 @@ def _drain(fd: int) -> str:
     os.ftruncate(fd, 0)
     # CasADi's warnings carry a time stamp and repeat once per failed evaluation: keep each
     # distinct message once
-    parts = _STAMP.split(" ".join(text.split()))
-    return " ".join(dict.fromkeys(p.strip() for p in parts if p.strip()))
+    parts = list(dict.fromkeys(p.strip() for p in _STAMP.split(" ".join(text.split())) if p.strip()))
+    if len(parts) > _MESSAGES_KEPT:  # a failing integration can print hundreds
+        parts = parts[:_MESSAGES_KEPT] + [f"(and {len(parts) - _MESSAGES_KEPT} more messages)"]
+    return " ".join(parts)

@@ -236,6 +236,15 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     if not isinstance(degree, (int, np.integer)) or isinstance(degree, bool) or not 1 <= degree <= 9:
         raise ParameterError("degree", f"{degree!r} is not a valid collocation degree",
                              "an integer in [1, 9]")
+    for name, value in (("tol", tol), ("state_tol", state_tol), ("path_tol", path_tol)):
+        if value is None and name == "tol":
+            continue
+        if (isinstance(value, (bool, str)) or not isinstance(value, (int, float, np.floating, np.integer))
+                or not (math.isfinite(value) and value > 0)):
+            raise ParameterError(name, f"{value!r} is not a positive tolerance", f"a number with {name} > 0")
+    for name, value, low in (("max_refinements", max_refinements, 0), ("max_intervals", max_intervals, 2)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+            raise ParameterError(name, f"{value!r} is not an integer >= {low}", f"an integer >= {low}")
     if control not in CONTROL_KINDS:
         raise ParameterError("control", f"{control!r} is not a torque representation",
                              " or ".join(CONTROL_KINDS))
@@ -254,14 +263,20 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
         log.message = (f"the first solve failed ({sol_f.status}): the result is IPOPT's last "
                        "iterate, not a solution. " + log.message)
         converged = False
-    if verify_result and ver is None:
+    if verify_result and ver is None and sol_f.success:  # (a failed solve's iterate: no replay)
         ver = verify(pr, sol_f, degree)
         if "failure" in ver:
             log.message += ver["failure"] + ". "
             converged = False
+        elif not _verified(ver, state_tol, path_tol):  # (refine=False: nothing else was checked)
+            log.message += (f"the re-simulation misses its tolerances (x_error {ver['x_error']:.2g} m, "
+                            f"v_error {ver['v_error']:.2g} m/s against state_tol {state_tol:g}; path "
+                            f"violation {ver['max_path_violation']:.2g} against path_tol {path_tol:g}). ")
+            converged = False
     if ver is None:
+        why = "verify_result=False" if not verify_result else "the solve failed"
         ver = dict(x_error=math.nan, v_error=math.nan, max_path_violation=math.nan,
-                   failure="not re-simulated (verify_result=False)")
+                   failure=f"not re-simulated ({why})")
     tolerances = {}
     if refine:
         tolerances["tol"] = _objective_tol(tol, sol_f)
@@ -312,7 +327,7 @@ def _first_solve(pr: Problem, intervals: int, degree: int, kind: str, log: _Log)
     tr, sol = _solve(pr, arcs, fracs, guess, durs, degree)
     log.record("uniform", arcs, sol)
     if not sol.success:
-        _explain_failure(pr, sol, intervals, degree)
+        _explain_failure(pr, sol, intervals, degree, log)
     return tr, sol, fracs
 
 
@@ -444,8 +459,7 @@ def _refine(pr: Problem, best: tuple, degree: int, tol, state_tol: float, path_t
         if "failure" in ver:
             log.message += ver["failure"] + ". "
             break
-        if (ver["x_error"] <= state_tol and ver["v_error"] <= state_tol
-                and ver["max_path_violation"] <= path_tol):
+        if _verified(ver, state_tol, path_tol):
             converged = True
             break
         worst = max(ver["x_error"] / state_tol, ver["v_error"] / state_tol,
@@ -469,6 +483,12 @@ def _refine(pr: Problem, best: tuple, degree: int, tol, state_tol: float, path_t
     return (tr_c, sol_c, fr_c), ver, converged, refinements
 
 
+def _verified(ver: dict, state_tol: float, path_tol: float) -> bool:
+    """Does the re-simulation meet the state and path tolerances?"""
+    return (ver["x_error"] <= state_tol and ver["v_error"] <= state_tol
+            and ver["max_path_violation"] <= path_tol)
+
+
 def _free_fracs_from(sol: Solution, t0: float, t1: float, n: int) -> np.ndarray:
     """Equidistributed fractions for a free arc [t0, t1] from the torque of ``sol``."""
     for a in sol.arcs:
@@ -486,7 +506,7 @@ def _free_fracs_from(sol: Solution, t0: float, t1: float, n: int) -> np.ndarray:
     return np.full(n, 1.0 / n)
 
 
-def _explain_failure(pr: Problem, sol: Solution, intervals: int, degree: int) -> None:
+def _explain_failure(pr: Problem, sol: Solution, intervals: int, degree: int, log: "_Log") -> None:
     """Turn an IPOPT failure of the first solve into an explanation where one is known.
 
     A fixed T at or above the minimum time (checked before) may still be below the minimum
@@ -502,5 +522,10 @@ def _explain_failure(pr: Problem, sol: Solution, intervals: int, degree: int) ->
             raise InfeasibleError("T", f"T = {pr.T:g} s is feasible (the minimum time is {T_min:.9g} s) "
                                   f"but too close to it for the first, uniform mesh of {intervals} "
                                   f"intervals, which {reach}: give a longer T or more intervals")
-    raise InfeasibleError("Mmax", f"no torque profile with |M| <= {pr.Mmax:g} N m reaches "
-                          f"x = {pr.target:g} m at rest under the constraints (IPOPT: {sol.status})")
+    # no check proved the request infeasible: IPOPT's verdict is local, from the simulated
+    # guess, and the request may be feasible but hard (taut_margin = 9.8 N/kg leaves case 1
+    # 0.01 m/s^2 of braking: T* = 63.3 s, yet IPOPT declared it infeasible) -- so it is not
+    # raised as bad input; the failed solve is returned with its status and this message
+    log.message += (f"IPOPT found no feasible point ({sol.status}) from the simulated initial "
+                    "guess, and none of the feasibility checks (holding torque, reach, target, "
+                    "bounds) rules the request out: it may be feasible but hard for this start. ")
