@@ -19,10 +19,13 @@ the sensitivities for all parameters costing no more than two extra solves.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import importlib
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout, as the other benchmarks
 thr = importlib.import_module("winchocp.threshold")  # the module (winchocp.threshold is also the function)
 from winchocp.simulate import simulate
 
