@@ -350,6 +350,11 @@ def test_a_rope_resting_fully_wound_is_no_event(method):
     assert np.max(np.abs(tr.x - 20.0)) < tol and np.max(np.abs(tr.v)) < tol
     tr = simulate("ex4", {"x0": 20.0, "M": 5.0}, method=method)
     assert tr.status == "fully_wound" and tr.t_final == 0.0
+    # a crossing in the last nanosecond of a run is still one (the rule's horizon is the
+    # case's span, not what is left of the run: it once ended this run with t_end)
+    t_wound = R.case1_wound_time()
+    tr = simulate("ex1", method=method, t_end=t_wound + 1e-9)
+    assert tr.status == "fully_wound" and tr.t_final == pytest.approx(t_wound, abs=1e-7)
 
 
 def test_root_location_does_not_creep_on_a_curved_guard():

@@ -284,7 +284,7 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
                 batch += [(i, e, j, s) for j, e, s in rest if j <= j_stop]
                 todo[i] = [q for q in rest if q[0] > j_stop]
             found = _locate(dae, method, f_step, act, batch, T, XX, QQ, P, G, D, directions)
-            _drop_grazes(dae, batch, found, P, rtol, atol, act)
+            _drop_grazes(dae, batch, found, P, rtol, atol, act, model.t_end)
             requests += batch
             located += found
             # a run whose stopping crossings all turned out grazes looks further on
@@ -348,7 +348,8 @@ def _stops_all_grazed(batch: list, found: list, events) -> dict:
     return {i: i not in failed and not any(locs) for i, locs in stops.items()}
 
 
-def _drop_grazes(dae: DAE, requests: list, located: list, P, rtol: float, atol: float, act) -> None:
+def _drop_grazes(dae: DAE, requests: list, located: list, P, rtol: float, atol: float, act,
+                 span: float) -> None:
     """Position crossings that the integration cannot tell from staying on the bound are
     dropped (marked False, as an unconfirmed hidden excursion):
 
@@ -361,7 +362,8 @@ def _drop_grazes(dae: DAE, requests: list, located: list, P, rtol: float, atol: 
       18 of 33 random sets.
     - a rest on the bound (every position event): speed and acceleration so small that x
       would not move past it by that tolerance in the rest of the run (|v| T + |a| T^2 / 2,
-      T = t_end - t).  The case: case 4 fully wound at rest with M = 0, where round-off
+      T = t_end - t, at least ``span``, the case's default t_end: a crossing in the last
+      nanosecond of a run is still one).  The case: case 4 fully wound at rest with M = 0, where round-off
       speeds of 1e-16 m/s ended the run with fully_wound at the first grid point (0.05 s with
       IDAS, 0.033 s with CVODES; an independent fuzz).
     - likewise a speed crossing (``speed`` events: ``stalled``) with an acceleration that
@@ -386,7 +388,7 @@ def _drop_grazes(dae: DAE, requests: list, located: list, P, rtol: float, atol: 
         spec = dae.events[requests[q][1]]
         d, v, a = spec.direction, xd[0, n], xd[1, n]
         tol = 10.0 * (atol + rtol * length[n])
-        rest = max(act[runs[n]].t_end - t[n], 0.0)
+        rest = max(act[runs[n]].t_end - t[n], span)
         if spec.speed:
             if abs(a) * rest <= 10.0 * atol:
                 located[q] = False
