@@ -350,6 +350,12 @@ def test_a_rope_resting_fully_wound_is_no_event(method):
     assert np.max(np.abs(tr.x - 20.0)) < tol and np.max(np.abs(tr.v)) < tol
     tr = simulate("ex4", {"x0": 20.0, "M": 5.0}, method=method)
     assert tr.status == "fully_wound" and tr.t_final == 0.0
+    # from rest at x = 0 with M = m g r0 = 19.62 N m, a = 0 at t = 0 but the radius r0 + alpha t
+    # grows the gravity torque at once: the rope runs off at t = 0+ (x = -1.3e-4 m by 0.05 s).
+    # v = a = 0 there made the rest rule drop it, and the run ended slack at x = -14.8 m
+    # (found by a review)
+    tr = simulate("ex4", {"x0": 0.0, "M": 19.62}, method=method)
+    assert tr.status == "rope_unwound" and tr.t_final < 1e-6 and tr.x.min() > -1e-9
     # a crossing in the last nanosecond of a run is still one (the rule's horizon is the
     # case's span, not what is left of the run: it once ended this run with t_end)
     t_wound = R.case1_wound_time()

@@ -284,7 +284,7 @@ def _advance(model, dae: DAE, runs: list[_Run], method, rtol, atol, n_points) ->
                 batch += [(i, e, j, s) for j, e, s in rest if j <= j_stop]
                 todo[i] = [q for q in rest if q[0] > j_stop]
             found = _locate(dae, method, f_step, act, batch, T, XX, QQ, P, G, D, directions)
-            _drop_grazes(dae, batch, found, P, rtol, atol, act, model.t_end)
+            _drop_grazes(dae, batch, found, P, rtol, atol, act, model.t_end, G, directions)
             requests += batch
             located += found
             # a run whose stopping crossings all turned out grazes looks further on
@@ -349,7 +349,7 @@ def _stops_all_grazed(batch: list, found: list, events) -> dict:
 
 
 def _drop_grazes(dae: DAE, requests: list, located: list, P, rtol: float, atol: float, act,
-                 span: float) -> None:
+                 span: float, G: np.ndarray, directions: np.ndarray) -> None:
     """Position crossings that the integration cannot tell from staying on the bound are
     dropped (marked False, as an unconfirmed hidden excursion):
 
@@ -363,12 +363,15 @@ def _drop_grazes(dae: DAE, requests: list, located: list, P, rtol: float, atol: 
     - a rest on the bound (every position event): speed and acceleration so small that x
       would not move past it by that tolerance in the rest of the run (|v| T + |a| T^2 / 2,
       T = t_end - t, at least ``span``, the case's default t_end: a crossing in the last
-      nanosecond of a run is still one).  The case: case 4 fully wound at rest with M = 0, where round-off
+      nanosecond of a run is still one), and the integrated guard ``G`` not past the bound
+      by that tolerance at any later point of the stretch (case 4 from rest at x = 0 with
+      M = m g r0: v = a = 0 there, but the growing radius pulls the rope off at once).  The case: case 4 fully wound at rest with M = 0, where round-off
       speeds of 1e-16 m/s ended the run with fully_wound at the first grid point (0.05 s with
       IDAS, 0.033 s with CVODES; an independent fuzz).
     - likewise a speed crossing (``speed`` events: ``stalled``) with an acceleration that
-      would not change v by its tolerance in the rest of the run (|a| T <= 10 atol): the
-      same rope at rest, where IDAS's round-off speeds crossed 0 and made a 'stall'."""
+      would not change v by its tolerance in the rest of the run (|a| T <= 10 atol), nor
+      does the integrated v later in the stretch: the same rope at rest, where IDAS's
+      round-off speeds crossed 0 and made a 'stall'."""
     cand = [q for q, ((i, e, _j, _s), loc) in enumerate(zip(requests, located))
             if loc and (dae.events[e].position or dae.events[e].speed)]
     if not cand:
@@ -385,14 +388,17 @@ def _drop_grazes(dae: DAE, requests: list, located: list, P, rtol: float, atol: 
         xd[:, unknown] = _guards(dae, t[unknown], X, P[:-2, [runs[n] for n in unknown]])[2]
     length = P[dae.p_names.index("l"), runs]
     for n, q in enumerate(cand):
-        spec = dae.events[requests[q][1]]
+        i, e, j, _s = requests[q]
+        spec = dae.events[e]
         d, v, a = spec.direction, xd[0, n], xd[1, n]
         tol = 10.0 * (atol + rtol * length[n])
-        rest = max(act[runs[n]].t_end - t[n], span)
+        rest = max(act[i].t_end - t[n], span)
+        later = directions[e] * G[e, i, j + 1:]  # how far past the bound the stretch goes on
+        reach = float(np.max(later)) if later.size else 0.0
         if spec.speed:
-            if abs(a) * rest <= 10.0 * atol:
+            if abs(a) * rest <= 10.0 * atol and reach <= 10.0 * atol:
                 located[q] = False
-        elif abs(v) * rest + 0.5 * abs(a) * rest * rest <= tol:
+        elif abs(v) * rest + 0.5 * abs(a) * rest * rest <= tol and reach <= tol:
             located[q] = False
         # moving past the guard (not at rest on it: a start at x = 0 from rest that the
         # growing gravity torque pulls down at once is rope_unwound at the start)
