@@ -143,6 +143,46 @@ def test_ex3_bending_off_and_static_branch():
     assert thin.method == "static" and thin.threshold == pytest.approx(20 * G * 0.25, rel=1e-13)
 
 
+def ex3_reference_threshold(params: dict) -> float:
+    """Case 3 from rest at x0: w = v^2 obeys w' = 2 (A(x) + M A1(x) + B(x) w), so w = w0 + M w1
+    (both from 0) and the threshold is the largest M at which w touches zero:
+    max(-A/A1 at x0, max over x of -w0/w1).  scipy DOP853 on the hand-written a(x, v) of
+    tests/reference.py; the maximum by a fine grid, then a bounded scalar search."""
+    from scipy.integrate import solve_ivp
+    from scipy.optimize import minimize_scalar
+
+    from reference import Case
+
+    c = Case("ex3", params)
+    x0, l = c.p["x0"], c.p["l"]
+    A0 = lambda x: c.accel(0.0, x, 0.0, 0.0)  # noqa: E731
+    A1 = lambda x: c.accel(0.0, x, 0.0, 1.0) - A0(x)  # noqa: E731
+    B = lambda x: c.accel(0.0, x, 1.0, 0.0) - A0(x)  # noqa: E731
+    rhs = lambda x, y: [2 * (A0(x) + B(x) * y[0]), 2 * (A1(x) + B(x) * y[1])]  # noqa: E731
+    sol = solve_ivp(rhs, (x0, l), [0.0, 0.0], method="DOP853", rtol=1e-13, atol=1e-16, dense_output=True)
+    ratio = lambda x: -sol.sol(x)[0] / sol.sol(x)[1]  # noqa: E731
+    xs = x0 + (l - x0) * np.geomspace(1e-7, 1.0, 4000)
+    k = int(np.argmax(ratio(xs)))
+    lo, hi = xs[max(k - 1, 0)], xs[min(k + 1, xs.size - 1)]
+    best = minimize_scalar(lambda x: -ratio(x), bounds=(lo, hi), method="bounded",
+                           options={"xatol": 1e-12 * (l - x0)})
+    return max(-A0(x0) / A1(x0), float(ratio(xs[k])), -float(best.fun))
+
+
+@pytest.mark.parametrize("params", [{"gr": 0.01964}, {"gr": 0.01968}, {"x0": 0.11}, {"gr": 0.0197}])
+def test_ex3_touching_point_close_to_the_start(params):
+    """Just above the critical gr = 2 pi r0^2 / l (0.0196350 at the paper's data) the gravity
+    torque peaks a few cm after the start: the dip of w below zero at the static torque is
+    shorter than the survey grid (0.05 m).  It was missed, and the static value (49.05)
+    returned with dM*/dgr = 0 (found by an audit: 6.6e-7 low at gr = 0.01968)."""
+    res = threshold("ex3", params)
+    ref = ex3_reference_threshold(params)
+    assert res.method == "x-domain" and res.status == "verified"
+    assert res.threshold > 20 * G * 0.25 * (1 + 1e-9) or "x0" in params
+    assert res.threshold == pytest.approx(ref, rel=1e-11)
+    assert_sensitivities_match_fd("ex3", params, res)
+
+
 def test_ex3_paper_claim_equilibrium_torque():
     """gr = 0.02: 49.05 N m (= m g r0) is not enough; the threshold is 49.0520776 N m."""
     res = threshold("ex3", verify=False)

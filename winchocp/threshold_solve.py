@@ -11,6 +11,10 @@ import numpy as np
 from .errors import InfeasibleError, IntegrationError
 from .threshold_kernel import _Kernel
 
+#: how to widen the search range, added to the messages that reach its end
+WIDER = "; max_torque (--max-torque) widens the search range"
+
+
 class _Solve:
     """One threshold computation: integrator calls are counted in ``calls``."""
 
@@ -49,7 +53,11 @@ class _Solve:
     def static(self, mode):
         """M_s with a(x0, v=0; M_s) = 0 (a is affine in M) and dM_s/dp = -a_p/a_M."""
         a0, ap = (np.array(v, dtype=float).ravel() for v in self.K.rest(self.x0, self.p(0.0, mode)))
-        Ms = -a0[0] / ap[self.K.iM]
+        with np.errstate(all="ignore"):
+            Ms = -a0[0] / ap[self.K.iM]
+        if not (math.isfinite(Ms) and np.all(np.isfinite(ap))):  # m = 1e300: ms g r overflows
+            raise InfeasibleError("M", f"the static torque at the start is {Ms:g} N m: these parameter "
+                                  "values overflow double precision")
         a1, ap = (np.array(v, dtype=float).ravel() for v in self.K.rest(self.x0, self.p(Ms, mode)))
         if abs(a1[0]) > 1e-9 * (abs(a0[0]) + 1.0):
             raise NotImplementedError(f"{self.K.model.name}: acceleration not affine in M")
@@ -155,24 +163,54 @@ class _Solve:
             except (IntegrationError, np.linalg.LinAlgError):
                 pass
         xs, w, wM = self.survey_x(Ms)
-        Mc = np.where(wM > 0, Ms - w / np.where(wM > 0, wM, 1.0), -np.inf)
+        Mc = _crossing_torques(Ms, w, wM)
         k = int(np.argmax(Mc))
         if Mc[k] <= Ms * (1 + 1e-9):
-            self.history.append(Ms)
-            return dict(M=Ms, sens=dMs, method="static", x=self.x0, t=0.0, residual=0.0, err=0.0,
-                        check=(xs, w, wM, Ms))
+            near = self._dip_at_start(Ms, xs[1] - self.x0)
+            if near is None:
+                self.history.append(Ms)
+                return dict(M=Ms, sens=dMs, method="static", x=self.x0, t=0.0, residual=0.0, err=0.0,
+                            check=(xs, w, wM, Ms))
+            xs, Mc, k = near
         if Mc[k] > self.max_torque:
-            raise InfeasibleError("M", f"the threshold exceeds the search range (> {self.max_torque:g} N m)")
+            raise InfeasibleError("M", f"the threshold exceeds the search range "
+                                  f"(> {self.max_torque:g} N m){WIDER}")
         bracket = (xs[k - 2] if k >= 2 else self.x0, xs[k + 2] if k + 2 < xs.size else self.l)
         return self._settle_x(*self.newton_x(Mc[k], xs[k], *bracket))
+
+    def _dip_at_start(self, Ms, width, zooms: int = 4):
+        """(x, Mc, k) of a survey close to x0 that sees w dip below zero at M = Ms, or None.
+
+        At Ms the start is an equilibrium (a = 0, so w = w' = 0 at x0); if the gravity torque
+        still grows there (w'' = df/dx < 0), w turns negative at once and the threshold lies
+        above Ms, with a touching point so close to x0 that the survey grid can step over it
+        (case 3 just above the critical gr = 2 pi r0^2 / l: the dip is ~0.03 m long at
+        gr = 0.01968, where the threshold is 6.6e-7 above Ms).  Surveys of [x0, x0 + width],
+        shrunk by the grid size each time, find it.
+        """
+        a, b, mode, _, _ = self.parts[0]
+        _, fx, _, _ = (np.array(v, dtype=float).ravel() for v in self.K.fq(self.x0, 0.0, self.p(Ms, mode)))
+        if not fx[0] < 0:
+            return None
+        for _ in range(zooms):
+            width = min(width, b - a)
+            Y, S = self.integrate("survey", "grid", [0.0], Ms, mode, a, a + width)
+            xs = a + width * np.linspace(0, 1, self.K.n)[1:]
+            Mc = _crossing_torques(Ms, Y[0], S[1, 0])  # w(x0) = 0 for every M
+            k = int(np.argmax(Mc))
+            if Mc[k] > Ms:
+                return xs, Mc, k
+            width = xs[1] - a
+        return None
 
     def _settle_x(self, M, X, res, step):
         """Check that x* is the global minimum of w (else restart there); sensitivities."""
         for _ in range(4):
             if M > self.max_torque:
-                raise InfeasibleError("M", f"the threshold exceeds the search range (> {self.max_torque:g} N m)")
+                raise InfeasibleError("M", f"the threshold exceeds the search range "
+                                      f"(> {self.max_torque:g} N m){WIDER}")
             xs, w, wM = self.survey_x(M)
-            Mc = np.where(wM > 0, M - w / np.where(wM > 0, wM, 1.0), -np.inf)
+            Mc = _crossing_torques(M, w, wM)
             k = int(np.argmax(Mc))
             if Mc[k] <= M * (1 + 1e-9):
                 break
@@ -249,7 +287,7 @@ class _Solve:
         i1, i2 = -1 - (self.K.n - 1) // 8, -1 - (self.K.n - 1) // 4
         for _ in range(30):
             if not Ms <= M <= self.max_torque:
-                raise InfeasibleError("M", f"no threshold in [{Ms:g}, {self.max_torque:g}] N m")
+                raise InfeasibleError("M", f"no threshold in [{Ms:g}, {self.max_torque:g}] N m{WIDER}")
             M, res, step = self.newton_t(M, Ts, 1e-12 if Ts >= T else 1e-9)
             if Ts < T:
                 Ts = min(T, 1.5 * Ts)
@@ -318,6 +356,12 @@ class _Solve:
         best = _golden_max(lambda x: float(self.evaluate("gravity_torque", x, 0.0)[0]),
                            xs[k - 1], xs[k + 1], 1e-10)
         return max(vals[k], best)
+
+
+def _crossing_torques(M, w, wM) -> np.ndarray:
+    """Per survey point, the torque at which w (affine in M) would touch zero there:
+    M - w / w_M where w grows with M, -inf elsewhere."""
+    return np.where(wM > 0, M - w / np.where(wM > 0, wM, 1.0), -np.inf)
 
 
 def _bisect(f, a: float, b: float, xtol: float) -> float:
