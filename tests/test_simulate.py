@@ -377,19 +377,19 @@ def test_simulate_many_rejects_bad_worker_counts(bad):
 # -- integrator failures --------------------------------------------------------------------
 @pytest.mark.parametrize("method", METHODS)
 def test_integration_error_carries_partial_result(method):
-    """A relative tolerance below the unit round-off (1e-17 < 2.2e-16) cannot be met: the
-    integrator refuses at the first step.  (No physical configuration of the four cases was
-    found that makes SUNDIALS fail: the DAE is regular, dalg/dS = 1 + ms r^2/J > 0, and x is
-    clamped to [0, l] inside the integrator.)"""
+    """A rope of l = 1e-300 m (rho = m / l overflows) makes the equations fail at once: IDAS
+    in its initialisation, CVODES in the event location (which had reported fully_wound
+    with x = inf and v = NaN; found by an audit)."""
     with pytest.raises(IntegrationError) as info:
-        simulate("ex1", method=method, rtol=1e-17, atol=1e-30)
+        simulate("ex1", {"l": 1e-300}, method=method)
     err = info.value
     assert err.t == 0.0
     assert err.result is not None and err.result.status == "failed"
     assert err.result.t[0] == 0.0 and err.result.t[-1] == err.t
     assert method.upper() in str(err)
-    tr = simulate("ex1", method=method, rtol=1e-17, atol=1e-30, raise_on_failure=False)
+    tr = simulate("ex1", {"l": 1e-300}, method=method, raise_on_failure=False)
     assert tr.status == "failed" and not tr.success
+    assert np.all(np.isfinite(tr.x)) and np.all(np.isfinite(tr.v))
 
 
 def test_packed_trajectories_round_trip():

@@ -27,6 +27,10 @@ from .results.trajectory import (EventRecord, SolverStats, Trajectory, pack_traj
 
 #: smallest absolute tolerance accepted (m, m/s): far below any physical use
 ATOL_MIN = 1e-30
+#: smallest relative tolerance accepted: a few unit round-offs (2.2e-16); below it the error
+#: test cannot be passed in double precision (IDAS failed from 1e-16 on, and at 1e-15 on
+#: cases 2-4; CVODES runs at 1e-15)
+RTOL_MIN = 1e-15
 #: most output intervals per span accepted (each costs ~100 bytes per array and run)
 MAX_POINTS = 1_000_000
 _MIN_SCAN = 200  # events are found on the output grid: never coarser than a stretch / 200
@@ -87,15 +91,19 @@ class _Run:
                             None if Z is None else np.broadcast_to(Z, t.shape)))
 
 
-def _check_setting(name: str, value: Any, low: float, high: float) -> float:
-    allowed = f"a number with {low:g} < {name} < {high:g}"
+def _check_setting(name: str, value: Any, low: float, high: float, below: str | None = None) -> float:
+    """``value`` as a float in (low, high); with ``below`` (why smaller values fail), in
+    [low, high) with low > 0, and that reason given for a positive value under ``low``."""
+    allowed = f"a number with {low:g} {'<=' if below else '<'} {name} < {high:g}"
     if isinstance(value, (bool, np.bool_, str, bytes)):  # float("5") would pass
         raise ParameterError(name, f"{value!r} is not a number", allowed)
     try:
         value = float(value)
     except (TypeError, ValueError):
         raise ParameterError(name, f"{value!r} is not a number", allowed) from None
-    if not (math.isfinite(value) and low < value < high):
+    if below and 0 < value < low:
+        raise ParameterError(name, f"{value!r} {below}", allowed)
+    if not (math.isfinite(value) and (low <= value if below else low < value) and value < high):
         raise ParameterError(name, f"{value!r} is out of range", allowed)
     return value
 
@@ -156,13 +164,13 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
     statistics of a batch with failures may (a failed mapped call is redone run by run).
     """
     model = get_model(case)
+    method = method.lower() if isinstance(method, str) else method  # as case and option names
     if method not in METHODS:
         raise ParameterError("method", f"{method!r} is not a known integrator", " or ".join(METHODS))
-    rtol = _check_setting("rtol", rtol, 0.0, 1.0)
-    atol = _check_setting("atol", atol, 0.0, 1.0)
-    if atol < ATOL_MIN:  # IDAS was seen never to return below ~1e-200 (case 1)
-        raise ParameterError("atol", f"{atol!r} is below what the integrators resolve on these "
-                             "states (metres and m/s)", f"a number with {ATOL_MIN:g} <= atol < 1")
+    rtol = _check_setting("rtol", rtol, RTOL_MIN, 1.0, below="is below what double precision resolves")
+    # IDAS was seen never to return below atol ~1e-200 (case 1)
+    atol = _check_setting("atol", atol, ATOL_MIN, 1.0, below="is below what the integrators resolve "
+                          "on these states (metres and m/s)")
     schedule = None if torque is None else _torque_schedule(torque)
     if t_end is None:
         t_end = model.t_end if schedule is None else float(schedule[0][-1])
@@ -489,8 +497,10 @@ def _locate(dae, method, f_step, act, requests, T, XX, QQ, P, G, D, directions):
         else:  # Taylor step of length delta from the integrated point
             x, w, xd, xdd, pw = pay
             dt = delta[k]
-            out.append((float(t_ev[k]), np.asarray(x + xd * dt + 0.5 * xdd * dt * dt, float), float(w + pw * dt),
-                        np.asarray(xd + xdd * dt, float)))
+            x_ev = np.asarray(x + xd * dt + 0.5 * xdd * dt * dt, float)
+            # non-finite: the equations overflow there (l = 1e-300 gave x = inf, v = NaN)
+            out.append((float(t_ev[k]), x_ev, float(w + pw * dt), np.asarray(xd + xdd * dt, float))
+                       if np.all(np.isfinite(x_ev)) else None)
     return out
 
 
@@ -532,8 +542,9 @@ def _assemble(model, dae: DAE, runs: list[_Run], method, rtol, atol) -> list[Tra
         extra["work"] = W[sl]
         energy_error = None
         if dae.has_energy:
-            energy = o["kinetic"] + o["potential"]
-            energy_error = float(np.max(np.abs(W[sl] - (energy - energy[0]))))
+            with np.errstate(all="ignore"):  # overflowing values of a failed run: NaN, quietly
+                energy = o["kinetic"] + o["potential"]
+                energy_error = float(np.max(np.abs(W[sl] - (energy - energy[0]))))
         params = dict(r.values)
         if len(r.torques) > 1:
             params["M"] = None  # a torque schedule was given
