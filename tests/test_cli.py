@@ -136,6 +136,10 @@ BAD = [
     (["ex1", "--set", "M"], "--set"), (["ex1", "--set", "=5"], "--set"),
     (["ex1", "--t-end", "soon"], "--t-end"),
     (["ex1", "--rtol", "-1e-8"], "rtol: -1e-08 is out of range"),  # a value, not an option
+    # below the unit round-off: IDAS failed with exit 1 at 1e-16 (an audit); one stated range
+    (["ex1", "--rtol", "1e-16"], "rtol: 1e-16 is below what double precision resolves"),
+    (["ex1", "--rtol", "1e-300"], "1e-15 <= rtol < 1"), (["ex1", "--atol", "0"], "1e-30 <= atol < 1"),
+    (["ex1", "--atol", "1e-300"], "1e-30 <= atol < 1"),
 ]
 
 
@@ -350,7 +354,59 @@ def test_write_atomic_file_mode_like_plain_open(tmp_path):
     assert plain.stat().st_mode & 0o777 == expected
 
 
+def test_output_set_publishes_all_files_or_none(tmp_path):
+    """Inside fileio.output_set the files of one command appear together on success, and
+    neither they nor temporary files remain after an error or Ctrl-C (an audit found the CSV
+    and JSON of `simulate --out --plot` left behind when the PNG could not be written)."""
+    old = tmp_path / "old.txt"
+    old.write_text("old")
+    for exc in (RuntimeError("boom"), KeyboardInterrupt()):
+        with pytest.raises(type(exc)):
+            with fileio.output_set():
+                fileio.write_atomic(tmp_path / "a.csv", "a")
+                fileio.write_atomic(old, "new")
+                assert not (tmp_path / "a.csv").exists() and old.read_text() == "old"  # not yet
+                raise exc
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["old.txt"] and old.read_text() == "old"
+    with fileio.output_set():
+        fileio.write_atomic(tmp_path / "a.csv", "first")
+        with fileio.output_set():  # joins the outer set
+            fileio.write_atomic(tmp_path / "a.csv", "second")
+            fileio.write_atomic(tmp_path / "b.json", "{}")
+        assert not (tmp_path / "b.json").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.csv", "b.json", "old.txt"]
+    assert (tmp_path / "a.csv").read_text() == "second"
+
+
+def test_simulate_out_writes_nothing_when_one_file_fails(capsys, tmp_path):
+    (tmp_path / "ex1_trajectory.png").mkdir()  # the plot cannot be written
+    rc, _, err = run(capsys, "simulate", "ex1", "--t-end", "2", "--out", tmp_path, "--plot")
+    assert rc == 2 and "ex1_trajectory.png" in err and "Traceback" not in err
+    assert [p.name for p in tmp_path.iterdir()] == ["ex1_trajectory.png"]  # no CSV, JSON or temporary
+
+
+def test_out_folder_that_cannot_be_created_is_refused_before_any_work(capsys):
+    rc, _, err = run(capsys, "sweep", "ex3", "--param", "gr", "--from", "0.01", "--to", "0.06",
+                     "--num", "50", "--out", "/proc/winchocp-no-such-folder")
+    assert rc == 2 and "cannot write here" in err and "Traceback" not in err
+
+
 # -- reproduce -----------------------------------------------------------------------------------------
+def test_reproduce_exits_1_when_an_optimum_is_not_optimal(capsys, tmp_path):
+    """taut_margin near g: IPOPT stops without a verified optimum; the figure and the table
+    are still written (nothing lost), and the exit code says it (it was 0; an audit)."""
+    folder = tmp_path / "cases"
+    folder.mkdir()
+    (folder / "hard.toml").write_text('figure = "OCP-X"\ntitle = "hard"\ncase = "ex1"\nkind = "optimize"\n'
+                                      'objective = "time"\nintervals = 30\n'
+                                      'params = {Mmax = 80, taut_margin = 9.8}\n')
+    rc, out, err = run(capsys, "reproduce", "--out", tmp_path / "o", "--cases", folder)
+    assert rc == 1 and "not verified optimal" in err and "Traceback" not in err
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["hard.png", "key_numbers.json",
+                                                                  "key_numbers.txt"]
+    assert out.splitlines()[0].split()[:4] == ["fig", "case", "objective", "status"]  # no empty table
+
+
 def test_reproduce_only_fig03(capsys, tmp_path):
     out_dir = tmp_path / "figs"
     rc, out, err = run(capsys, "reproduce", "--out", out_dir, "--cases", CASES_DIR, "--only", "fig03")
@@ -414,3 +470,35 @@ def test_reproduce_plots_any_quantity_of_a_run(capsys, tmp_path):
 def test_reproduce_unknown_only(capsys, tmp_path):
     rc, _, err = run(capsys, "reproduce", "--out", tmp_path, "--cases", CASES_DIR, "--only", "fig3")
     assert rc == 2 and len(err.splitlines()) == 1 and "fig3" in err and "did you mean 'fig03'" in err
+
+
+def test_optimize_help_states_the_defaults(capsys):
+    from winchocp.ocp_problem import OCP_PARAMETERS
+
+    rc, out, _ = run(capsys, "optimize", "--help")
+    text = " ".join(out.split())
+    assert rc == 0
+    assert f"Mmax = {OCP_PARAMETERS['Mmax'][1]:g} N m" in text
+    assert f"taut_margin = {OCP_PARAMETERS['taut_margin'][1]:g} N/kg" in text
+
+
+def test_optimize_json_names_every_value_used(capsys):
+    rc, out, _ = run(capsys, "optimize", "ex1", "--intervals", "20", "--json")
+    data = strict_json(out)
+    assert data["params"]["Mmax"] == 80.0 and data["params"]["m"] == 20.0
+    assert data["options"] == {"differentiate_inertia": False}
+
+
+def test_method_name_is_case_insensitive_like_case_names(capsys):
+    rc, out, _ = run(capsys, "simulate", "EX1", "--method", "CVODES", "--t-end", "1", "--json")
+    assert rc == 0 and strict_json(out)["method"] == "cvodes"
+
+
+
+def test_optimize_unknown_name_does_not_offer_M(capsys):
+    """M is the control of the optimal-control problem: the list of allowed names must not
+    offer it (it did, and then refused it; an audit)."""
+    rc, _, err = run(capsys, "optimize", "ex1", "--set", "Mmaxx=80")
+    allowed = err.split("allowed:")[1]
+    assert rc == 2 and "did you mean 'Mmax'" in err
+    assert "M" not in [n.strip(" ,)\n") for n in allowed.split()]

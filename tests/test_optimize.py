@@ -209,7 +209,7 @@ def test_every_case_solves_from_paper_data(case, objective):
     d = json.loads(res.to_json())
     assert list(d)[:10] == ["case", "objective", "status", "T", "objective_value", "iterations",
                             "solve_s", "switching_times", "mesh", "verification"]
-    assert list(d)[10:] == ["converged", "message", "mode_switch_times"]  # added
+    assert list(d)[10:] == ["converged", "message", "mode_switch_times", "params", "options"]  # added
     assert {"intervals", "degree", "refinements"} <= set(d["mesh"])
     assert {"x_error", "v_error", "max_path_violation"} <= set(d["verification"])
 

@@ -1,10 +1,57 @@
-"""Atomic file output: write to a temporary file beside the target, then rename."""
+"""Atomic file output: write to a temporary file beside the target, then rename.
+
+Inside :func:`output_set` the renames wait until the block ends: the files of one command
+(a trajectory's CSV, JSON and PNG; every figure and table of ``reproduce``) appear together
+or not at all.
+"""
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import errno
 import os
 import tempfile
 from pathlib import Path
+
+#: temporary files of the innermost open output set, by target: renamed when it closes
+_STAGED: contextvars.ContextVar[dict | None] = contextvars.ContextVar("winchocp_staged", default=None)
+
+
+@contextlib.contextmanager
+def output_set():
+    """Publish the files written inside the block together, when it ends without an error.
+
+    Each file is written to a temporary file beside its target as usual; the renames into
+    place happen at the end.  On an exception (Ctrl-C included) the temporary files are
+    removed and the targets stay as they were.  Nested blocks join the outer one.
+    """
+    if _STAGED.get() is not None:
+        yield
+        return
+    staged: dict[Path, str] = {}
+    token = _STAGED.set(staged)
+    done = False
+    try:
+        yield
+        done = True
+    finally:
+        _STAGED.reset(token)
+        if not done:
+            _discard(staged.values())
+    published = []
+    try:
+        for path, tmp in staged.items():
+            os.replace(tmp, path)
+            published.append(path)
+    except BaseException:
+        _discard(tmp for path, tmp in staged.items() if path not in published)
+        raise
+
+
+def _discard(temporaries) -> None:
+    for tmp in temporaries:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
 
 
 def write_atomic(path: "str | os.PathLike", data: "str | bytes") -> Path:
@@ -29,7 +76,12 @@ def write_atomic(path: "str | os.PathLike", data: "str | bytes") -> Path:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        staged = _STAGED.get()
+        if staged is None:
+            os.replace(tmp, path)
+        else:  # published when the output set closes (a second write of a target replaces the first)
+            _discard([staged.pop(path)] if path in staged else [])
+            staged[path] = tmp
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)

@@ -187,7 +187,7 @@ def _setup(case, objective, params, bounds) -> Problem:
         raise ParameterError("M", "the torque is the control of the optimal-control problem; "
                              "bound it with Mmax", "Mmax, T, target, taut_margin, v_max, dM_max")
     extra = {name: spec[3] for name, spec in OCP_PARAMETERS.items()}
-    values, options = model.resolve(merged, extra=extra)
+    values, options = model.resolve(merged, extra=extra, hidden=("M",))
     ocp = {name: values.pop(name) for name in list(values) if name in OCP_PARAMETERS}
     l = values["l"]
     target = ocp.get("target", l)

@@ -37,7 +37,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .errors import InfeasibleError, ParameterError, unknown_name
+from .errors import InfeasibleError, ParameterError
 from .models import get_model
 from .results.threshold import ThresholdResult
 from .threshold_kernel import GRID, kernel
@@ -63,11 +63,7 @@ def threshold_inputs(model, params: Mapping[str, Any] | None = None,
     if "M" in merged:
         raise ParameterError("M", "is the unknown of the threshold computation and cannot be set",
                              "any parameter of the case except M")
-    known = [n for n in (*model.parameter_map, *model.option_map) if n != "M"]
-    for name in merged:
-        if name not in known:
-            raise unknown_name(f"parameter or option of case {model.name}", name, known)
-    values, opts = model.resolve(merged)
+    values, opts = model.resolve(merged, hidden=("M",))
     if values["v0"] != 0.0:
         raise ParameterError("v0", f"{values['v0']!r}: the threshold is defined from rest", "0")
     if values["x0"] >= values["l"]:

@@ -12,6 +12,7 @@ import json
 import os
 import re
 import sys
+import tempfile
 from importlib import import_module
 from pathlib import Path
 from typing import Any, Sequence
@@ -61,6 +62,13 @@ def out_folder(text: str) -> Path:
     path = Path(text)
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(f"{text} is a file, not a folder (a folder is created if missing)")
+    # the nearest existing folder must take new entries (found out before any work is done:
+    # a probe, since os.access says yes to root even on /proc)
+    base = next(p for p in [path, *path.absolute().parents] if p.exists())
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".winchocp-probe-", dir=base))
+    except OSError as err:
+        raise argparse.ArgumentTypeError(f"{text}: cannot write here ({err.strerror})") from None
     return path
 
 
@@ -97,8 +105,11 @@ def _one_line(err: Exception) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from ..fileio import output_set
+
     try:
-        return int(args.func(args) or 0)
+        with output_set():  # a command's files appear together, or none on an error
+            return int(args.func(args) or 0)
     except IntegrationError as err:
         print(f"winchocp: integration failed: {_one_line(err)}", file=sys.stderr)
         return 1

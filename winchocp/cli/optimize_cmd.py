@@ -16,7 +16,9 @@ def register(sub) -> None:
         "with |M| <= Mmax, S/ms >= taut_margin and 0 <= x <= l.  Problem parameters Mmax, T, "
         "target, taut_margin, v_max, dM_max are given with --set like model parameters.  The "
         "arc structure is detected, the switching times are solved for, the mesh is refined, "
-        "and the optimal control is re-simulated with IDAS.")
+        "and the optimal control is re-simulated with IDAS.  Defaults: Mmax = 80 N m, "
+        "taut_margin = 0 N/kg, target = l, from rest at x0; T of effort and peak per case, v_max "
+        "and dM_max none ('winchocp cases' lists them).")
     p.add_argument("case", help="ex1, ex2, ex3, ex4 (or an alias)")
     p.add_argument("--objective", choices=("time", "effort", "peak"), default="time",
                    help="what to minimise (default time)")

@@ -58,7 +58,11 @@ def run_reproduce(args) -> int:
     write_atomic(args.out / "key_numbers.txt", table)
     print(table)
     print(f"figures and tables written to {args.out}/", file=sys.stderr)
-    return 0
+    failed = [o for o in optimal if o["status"] != "optimal"]
+    for o in failed:
+        print(f"winchocp: Fig. {o['figure']} ({o['case']}, {o['objective']}): the optimum is not "
+              f"verified optimal (status {o['status']})", file=sys.stderr)
+    return 1 if failed else 0
 
 
 def _optimal_figure(spec, out: Path) -> dict:
@@ -77,18 +81,25 @@ def _optimal_figure(spec, out: Path) -> dict:
 
 
 def _table(rows: list[dict], optimal: list[dict]) -> str:
-    lines = [f"{'fig':>4} {'case':4} {'run':34} {'status':13} {'t_final/s':>12} {'x_final/m':>10} "
-             f"{'v_final/(m/s)':>13}  events (t/s)"]
-    for r in rows:
+    """The key numbers as text: one section for the simulations, one for the optima (each
+    only if it has rows; the status column as wide as its longest entry)."""
+    def sim(r, w):
         ev = ", ".join(f"{e['name']} {e['t']:.6g}" for e in r["events"])
-        lines.append(f"{r['figure']:>4} {r['case']:4} {r['run'][:34]:34} {r['status']:13} "
-                     f"{r['t_final']:12.7g} {r['x_final']:10.5g} {r['v_final']:13.5g}  {ev}")
-    if optimal:
-        lines.append("")
-        lines.append(f"{'fig':>4} {'case':4} {'objective':9} {'status':10} {'T/s':>11} "
-                     f"{'objective':>12}  switching times (s)")
-        for o in optimal:
-            sw = ", ".join(f"{t:.6g}" for t in o["switching_times"])
-            lines.append(f"{o['figure']:>4} {o['case']:4} {o['objective']:9} {o['status']:10} "
-                         f"{o['T']:11.7g} {o['objective_value']:12.7g}  {sw}")
-    return "\n".join(lines) + "\n"
+        return (f"{r['figure']:>4} {r['case']:4} {r['run'][:34]:34} {r['status']:{w}} "
+                f"{r['t_final']:12.7g} {r['x_final']:10.5g} {r['v_final']:13.5g}  {ev}")
+
+    def opt(o, w):
+        sw = ", ".join(f"{t:.6g}" for t in o["switching_times"])
+        return (f"{o['figure']:>4} {o['case']:4} {o['objective']:9} {o['status']:{w}} "
+                f"{o['T']:11.7g} {o['objective_value']:12.7g}  {sw}")
+
+    sections = []
+    for entries, width, head, line in (
+            (rows, 13, lambda w: f"{'fig':>4} {'case':4} {'run':34} {'status':{w}} {'t_final/s':>12} "
+             f"{'x_final/m':>10} {'v_final/(m/s)':>13}  events (t/s)", sim),
+            (optimal, 10, lambda w: f"{'fig':>4} {'case':4} {'objective':9} {'status':{w}} {'T/s':>11} "
+             f"{'objective':>12}  switching times (s)", opt)):
+        if entries:
+            w = max([width] + [len(e["status"]) for e in entries])
+            sections.append("\n".join([head(w)] + [line(e, w) for e in entries]))
+    return "\n\n".join(sections) + "\n"

@@ -178,5 +178,5 @@ def run_sweep(args) -> int:
                      model.parameter_map[args.param].unit)
     missing = sum(not math.isfinite(r["threshold"]) for r in rows)
     note = f" ({missing} without a threshold in reach: see the error column)" if missing else ""
-    print(f"{len(rows)} thresholds written to {csv} and {png}{note}")
+    print(f"{len(rows)} threshold{'' if len(rows) == 1 else 's'} written to {csv} and {png}{note}")
     return 0

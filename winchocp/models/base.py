@@ -219,12 +219,14 @@ class Model:
         out.update({o.name: o.default for o in self.options})
         return out
 
-    def resolve(self, params: Mapping[str, Any] | None = None,
-                extra: Mapping[str, Any] | None = None) -> tuple[dict[str, float], dict[str, Any]]:
+    def resolve(self, params: Mapping[str, Any] | None = None, extra: Mapping[str, Any] | None = None,
+                hidden: tuple[str, ...] = ()) -> tuple[dict[str, float], dict[str, Any]]:
         """Check user values against the declarations; return ``(values, options)``.
 
         ``extra`` maps further accepted names (e.g. an optimal-control bound) to checkers;
-        those values are returned in ``values`` too.  Unknown names raise with a suggestion.
+        those values are returned in ``values`` too.  Unknown names raise with a suggestion
+        from the known ones, ``hidden`` left out (names the caller does not accept, e.g. M in
+        the optimal-control problem, where the torque is the control).
         """
         if params is not None and not isinstance(params, Mapping):
             raise ParameterError("params", f"{type(params).__name__} {params!r} is not a mapping",
@@ -240,7 +242,7 @@ class Model:
             elif key in extra:
                 values[key] = extra[key](value)
             else:
-                known = list(self.parameter_map) + list(self.option_map) + list(extra)
+                known = [n for n in (*self.parameter_map, *self.option_map, *extra) if n not in hidden]
                 raise unknown_name(f"parameter or option of case {self.name}", key, known)
         self.check_relations(values)
         return values, options

@@ -14,7 +14,9 @@ JSON_FIELDS = ("case", "objective", "status", "T", "objective_value", "iteration
                "switching_times", "mesh", "verification",
                # beyond the issue's list: whether the tolerances were met and why not, and the
                # times where the model changes mode (case 2: the rope end leaves the ground)
-               "converged", "message", "mode_switch_times")
+               "converged", "message", "mode_switch_times",
+               # every parameter and option value used, as `simulate --json` gives them
+               "params", "options")
 
 
 @dataclass(frozen=True)
@@ -147,11 +149,6 @@ class OptimalResult:
                 out[name] = jsonable(getattr(self, name))
             out["arcs"] = [dict(kind=k, mode=m, t_start=a, t_end=b, intervals=n)
                            for k, m, a, b, n in self.arcs]
-            out["mode_switch_times"] = jsonable(self.mode_switch_times)
-            out["params"] = jsonable(self.params)
-            out["options"] = jsonable(self.options)
-            out["converged"] = self.converged
-            out["message"] = self.message
         return out
 
     def to_json(self, indent: int | None = None, trajectory: bool = False) -> str:
@@ -167,7 +164,8 @@ class OptimalResult:
             f"  switching times: {sw}",
             "  arcs: " + ", ".join(f"{k}[{a:.6g}, {b:.6g}]" for k, _m, a, b, _n in self.arcs),
             f"  mesh: {mesh.intervals} intervals, degree {mesh.degree}, "
-            f"{mesh.refinements} refinements; {self.iterations} IPOPT iterations, "
+            f"{mesh.refinements} refinement{'' if mesh.refinements == 1 else 's'}; "
+            f"{self.iterations} IPOPT iterations, "
             f"{self.solve_s:.3f} s",
             f"  re-simulation (IDAS): x_error = {ver.x_error:.3g} m, "
             f"v_error = {ver.v_error:.3g} m/s, path violation = "
