@@ -117,7 +117,7 @@ def threshold(case, params: Mapping[str, Any] | None = None, options: Mapping[st
     elapsed = time.perf_counter() - started
     Ms = job.static(job.parts[0][2])[0]
     M = float(out["M"])
-    sens = {n: float(out["sens"][i]) for i, n in enumerate(K.names) if n != "M"}
+    sens = {n: float(out["sens"][i]) + 0.0 for i, n in enumerate(K.names) if n != "M"}  # + 0.0: no -0
     dx = {n: float(out["dx"][i]) for i, n in enumerate(K.names) if n != "M"} if "dx" in out else {}
     texts = {
         "static": "G(M) = a(x0, v=0; M) = 0: M* balances the gravity torque ms(x0) g r(x0) at the start; "

@@ -89,11 +89,14 @@ def run_cases(args) -> int:
         emit_json(listing)
         return 0
     w = sys.stdout.write
+    width = max(len(p["range"]) for c in listing for p in c["parameters"])
     for c in listing:
         alias = f" (aliases: {', '.join(c['aliases'])})" if c["aliases"] else ""
         w(f"{c['case']}{alias}: {c['title']}, paper eq. {c['equations']}; default t_end = {c['t_end']:g} s\n")
+        if len(c["modes"]) > 1:  # the `mode` column of a trajectory
+            w("  phases (mode): " + ", ".join(f"{k} = {name}" for k, name in enumerate(c["modes"])) + "\n")
         for p in c["parameters"]:
-            w(f"  {p['name']:6s} {p['default']:<9g} {p['unit']:6s} {p['range']:34s} {p['description']}\n")
+            w(f"  {p['name']:6s} {p['default']:<9g} {p['unit']:6s} {p['range']:{width}s} {p['description']}\n")
         for o in c["options"]:
             choices = "|".join(str(x).lower() if isinstance(x, bool) else str(x) for x in o["choices"])
             default = str(o["default"]).lower() if isinstance(o["default"], bool) else o["default"]
