@@ -183,6 +183,24 @@ def test_ex3_touching_point_close_to_the_start(params):
     assert_sensitivities_match_fd("ex3", params, res)
 
 
+@pytest.mark.parametrize("params", [{"r0": 1e-4}, {"gr": 1e3}])
+def test_ex3_extreme_geometry(params):
+    """A drum radius of 0.1 mm, or a rope 1e3 m^2/m thick: the first survey interval takes
+    thousands of steps (CV_TOO_MUCH_WORK at 200 per interval; an audit)."""
+    res = threshold("ex3", params)
+    assert res.status == "verified"
+    assert res.threshold == pytest.approx(ex3_reference_threshold(params), rel=1e-9)
+
+
+def test_ex4_slow_gravity_is_verified_on_its_own_time_scale():
+    """g = 1e-6: the threshold runs take ~1e5 s; the verification used 5 spans x 100 = 1e4 s
+    and both runs ended at t_end (verification_failed; an audit)."""
+    res = threshold("ex4", {"g": 1e-6}, max_torque=0.01)
+    assert res.threshold == pytest.approx(ex4_closed_form(g=1e-6), rel=1e-9)
+    assert res.status == "verified", res.message
+    assert res.verified == {"below": "rope_unwound", "above": "fully_wound"}
+
+
 def test_ex3_paper_claim_equilibrium_torque():
     """gr = 0.02: 49.05 N m (= m g r0) is not enough; the threshold is 49.0520776 N m."""
     res = threshold("ex3", verify=False)

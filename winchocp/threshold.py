@@ -145,9 +145,12 @@ def threshold(case, params: Mapping[str, Any] | None = None, options: Mapping[st
 
 
 def _passage_time(out: dict) -> float:
-    """Time (s) to wind the rope at M*(1 + REL), from the x-domain survey: sum dx / sqrt(w)."""
+    """Time (s) to wind the rope at M*(1 + REL), from the x-domain survey: sum dx / sqrt(w);
+    in the time domain the Newton horizon T, the time scale on which the runs near M* leave
+    the moving equilibrium (case 4 with g = 1e-6: T = 1.3e5 s, where 5 spans x 100 = 1e4 s
+    ended both verification runs at t_end; an audit)."""
     if out["method"] == "time-domain":
-        return math.nan
+        return float(out["T"])
     x, w, wM, M = out["check"]
     x, w = np.concatenate([[x[0] - (x[1] - x[0])], x]), np.concatenate([[0.0], w + REL * M * wM])
     mid = 0.5 * (w[1:] + w[:-1])

@@ -76,8 +76,10 @@ class _Kernel:
             for g, tout in grids.items():
                 if key == "full" and g == "grid":
                     continue
-                # max_num_steps is per output interval: ~25x the work of a run in the domain
-                o = {**opts, "max_num_steps": 50000 if g == "end" else 200}
+                # max_num_steps is per output interval: ~25x the work of a run in the domain;
+                # a survey's first interval next to a tiny radius (case 3, r0 = 1e-4 m, where
+                # r' = gr / (2 pi r) is steep) needs thousands (it failed at 200; an audit)
+                o = {**opts, "max_num_steps": 50000 if g == "end" else 5000}
                 self.integrators[key, g] = (ca.integrator(f"thr_{model.name}_{key}_{g}", "cvodes",
                                                           spec, 0.0, tout, o), seed, len(dy) + len(dp))
 
