@@ -138,7 +138,7 @@ BAD = [
     (["ex1", "--rtol", "-1e-8"], "rtol: -1e-08 is out of range"),  # a value, not an option
     # below the unit round-off: IDAS failed with exit 1 at 1e-16 (an audit); one stated range
     (["ex1", "--rtol", "1e-16"], "rtol: 1e-16 is below what double precision resolves"),
-    (["ex1", "--rtol", "1e-300"], "1e-15 <= rtol < 1"), (["ex1", "--atol", "0"], "1e-30 <= atol < 1"),
+    (["ex1", "--rtol", "1e-300"], "1e-14 <= rtol < 1"), (["ex1", "--rtol", "1e-15"], "rtol"), (["ex1", "--atol", "0"], "1e-30 <= atol < 1"),
     (["ex1", "--atol", "1e-300"], "1e-30 <= atol < 1"),
 ]
 
@@ -376,6 +376,35 @@ def test_output_set_publishes_all_files_or_none(tmp_path):
         assert not (tmp_path / "b.json").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.csv", "b.json", "old.txt"]
     assert (tmp_path / "a.csv").read_text() == "second"
+
+
+def test_output_set_nested_block_that_fails_discards_only_its_files(tmp_path):
+    with fileio.output_set():
+        fileio.write_atomic(tmp_path / "kept.txt", "kept")
+        with pytest.raises(ValueError):
+            with fileio.output_set():
+                fileio.write_atomic(tmp_path / "dropped.txt", "dropped")
+                raise ValueError("caught by the caller")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kept.txt"]
+
+
+def test_closed_stdout_keeps_the_files(tmp_path):
+    """`simulate --out D --json | true`: the JSON cannot be printed (BrokenPipeError), the
+    files are written all the same and the exit is quiet (a review: the files were dropped)."""
+    out = tmp_path / "D"
+    proc = subprocess.Popen([sys.executable, "-m", "winchocp", "simulate", "ex1", "--t-end", "1", "--out",
+                             str(out), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT,
+                            env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "MPLBACKEND": "Agg"})
+    proc.stdout.close()  # nobody reads: the JSON hits a closed pipe
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 0 and "Traceback" not in err
+    assert sorted(p.name for p in out.iterdir()) == ["ex1_simulation.json", "ex1_trajectory.csv"]
+
+
+def test_out_as_a_dangling_symlink_is_refused(capsys, tmp_path):
+    (tmp_path / "link").symlink_to(tmp_path / "nowhere")
+    rc, _, err = run(capsys, "simulate", "ex1", "--t-end", "1", "--out", tmp_path / "link")
+    assert rc == 2 and "symbolic link" in err
 
 
 def test_simulate_out_writes_nothing_when_one_file_fails(capsys, tmp_path):

@@ -201,6 +201,20 @@ def test_ex4_slow_gravity_is_verified_on_its_own_time_scale():
     assert res.verified == {"below": "rope_unwound", "above": "fully_wound"}
 
 
+@pytest.mark.parametrize("case, params", [("ex2", {"h": 79.9}), ("ex2", {"h": 79.99}), ("ex2", {"x0": 30.0}),
+                                          ("ex1", {"l": 1e-300})])
+def test_static_thresholds_stay_static(case, params):
+    """A flat gravity torque (case 2 with the rope end on the ground) has round-off of
+    ~1e-14 in its slope: no dip near x0 (a review caught the x-domain answer with a touching
+    point 3.5e-5 m after the start, and 4 extra integrations per call).  A rope of 1e-300 m
+    still has the static threshold m g r (its derivatives overflow, not the torque)."""
+    res = threshold(case, params, verify=False)
+    values, _ = get_model(case).resolve(params)
+    hang = min(values.get("h", values["l"]), values["l"] - values["x0"])
+    assert res.method == "static" and res.integrations <= 2
+    assert res.threshold == pytest.approx(values["m"] / values["l"] * hang * G * values["r"], rel=1e-13)
+
+
 def test_ex3_paper_claim_equilibrium_torque():
     """gr = 0.02: 49.05 N m (= m g r0) is not enough; the threshold is 49.0520776 N m."""
     res = threshold("ex3", verify=False)

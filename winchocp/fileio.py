@@ -22,12 +22,11 @@ def output_set():
     """Publish the files written inside the block together, when it ends without an error.
 
     Each file is written to a temporary file beside its target as usual; the renames into
-    place happen at the end.  On an exception (Ctrl-C included) the temporary files are
-    removed and the targets stay as they were.  Nested blocks join the outer one.
+    place happen at the end.  On an exception (Ctrl-C included) the block's temporary files
+    are removed and the targets stay as they were.  A nested block that ends well hands its
+    files to the outer one.  (Should a rename itself fail, the files renamed before it stay.)
     """
-    if _STAGED.get() is not None:
-        yield
-        return
+    outer = _STAGED.get()
     staged: dict[Path, str] = {}
     token = _STAGED.set(staged)
     done = False
@@ -38,14 +37,31 @@ def output_set():
         _STAGED.reset(token)
         if not done:
             _discard(staged.values())
-    published = []
+    if outer is not None:
+        for path, tmp in staged.items():
+            _stage(outer, path, tmp)
+        return
+    published = set()
     try:
         for path, tmp in staged.items():
-            os.replace(tmp, path)
-            published.append(path)
+            try:
+                os.replace(tmp, path)
+            except OSError as err:  # name the target, not the temporary file
+                raise type(err)(err.errno, f"cannot write here: {err.strerror}", str(path)) from None
+            published.add(path)
     except BaseException:
         _discard(tmp for path, tmp in staged.items() if path not in published)
         raise
+
+
+def _stage(staged: dict, path: Path, tmp: str) -> None:
+    """Put ``tmp`` up for ``path`` (a later write of a target replaces the earlier one)."""
+    _discard([staged.pop(path)] if path in staged else [])
+    staged[path] = tmp
+
+
+if hasattr(os, "register_at_fork"):  # a forked worker starts outside its parent's output set
+    os.register_at_fork(after_in_child=lambda: _STAGED.set(None))
 
 
 def _discard(temporaries) -> None:
@@ -79,9 +95,8 @@ def write_atomic(path: "str | os.PathLike", data: "str | bytes") -> Path:
         staged = _STAGED.get()
         if staged is None:
             os.replace(tmp, path)
-        else:  # published when the output set closes (a second write of a target replaces the first)
-            _discard([staged.pop(path)] if path in staged else [])
-            staged[path] = tmp
+        else:  # published when the output set closes
+            _stage(staged, path, tmp)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)

@@ -27,10 +27,10 @@ from .results.trajectory import (EventRecord, SolverStats, Trajectory, pack_traj
 
 #: smallest absolute tolerance accepted (m, m/s): far below any physical use
 ATOL_MIN = 1e-30
-#: smallest relative tolerance accepted: a few unit round-offs (2.2e-16); below it the error
-#: test cannot be passed in double precision (IDAS failed from 1e-16 on, and at 1e-15 on
-#: cases 2-4; CVODES runs at 1e-15)
-RTOL_MIN = 1e-15
+#: smallest relative tolerance accepted: ~50 unit round-offs (2.2e-16); below it the error
+#: test cannot be passed in double precision (IDAS failed from 1e-16 on and at 1e-15 on
+#: cases 2-4; both methods run every case at 1e-14)
+RTOL_MIN = 1e-14
 #: most output intervals per span accepted (each costs ~100 bytes per array and run)
 MAX_POINTS = 1_000_000
 _MIN_SCAN = 200  # events are found on the output grid: never coarser than a stretch / 200

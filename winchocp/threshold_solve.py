@@ -55,7 +55,7 @@ class _Solve:
         a0, ap = (np.array(v, dtype=float).ravel() for v in self.K.rest(self.x0, self.p(0.0, mode)))
         with np.errstate(all="ignore"):
             Ms = -a0[0] / ap[self.K.iM]
-        if not (math.isfinite(Ms) and np.all(np.isfinite(ap))):  # m = 1e300: ms g r overflows
+        if not (math.isfinite(Ms) and math.isfinite(ap[self.K.iM])):  # m = 1e300: ms g r overflows
             raise InfeasibleError("M", f"the static torque at the start is {Ms:g} N m: these parameter "
                                   "values overflow double precision")
         a1, ap = (np.array(v, dtype=float).ravel() for v in self.K.rest(self.x0, self.p(Ms, mode)))
@@ -189,8 +189,10 @@ class _Solve:
         shrunk by the grid size each time, find it.
         """
         a, b, mode, _, _ = self.parts[0]
-        _, fx, _, _ = (np.array(v, dtype=float).ravel() for v in self.K.fq(self.x0, 0.0, self.p(Ms, mode)))
-        if not fx[0] < 0:
+        _, fx, _, fp = (np.array(v, dtype=float).ravel() for v in self.K.fq(self.x0, 0.0, self.p(Ms, mode)))
+        # round-off of a flat gravity torque (case 2 with the rope end on the ground: fx ~ -1e-14)
+        # is no dip: compare with the change of w'' across the whole rope that M itself makes
+        if not fx[0] < -1e-9 * abs(fp[self.K.iM]) * Ms / (b - a):
             return None
         for _ in range(zooms):
             width = min(width, b - a)
@@ -198,7 +200,7 @@ class _Solve:
             xs = a + width * np.linspace(0, 1, self.K.n)[1:]
             Mc = _crossing_torques(Ms, Y[0], S[1, 0])  # w(x0) = 0 for every M
             k = int(np.argmax(Mc))
-            if Mc[k] > Ms:
+            if Mc[k] > Ms * (1 + 1e-12):  # (round-off of w near x0 is ~1e-14 Ms)
                 return xs, Mc, k
             width = xs[1] - a
         return None

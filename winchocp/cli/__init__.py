@@ -62,6 +62,8 @@ def out_folder(text: str) -> Path:
     path = Path(text)
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(f"{text} is a file, not a folder (a folder is created if missing)")
+    if path.is_symlink() and not path.exists():
+        raise argparse.ArgumentTypeError(f"{text} is a symbolic link to nothing, not a folder")
     # the nearest existing folder must take new entries (found out before any work is done:
     # a probe, since os.access says yes to root even on /proc)
     base = next(p for p in [path, *path.absolute().parents] if p.exists())
@@ -105,11 +107,8 @@ def _one_line(err: Exception) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    from ..fileio import output_set
-
     try:
-        with output_set():  # a command's files appear together, or none on an error
-            return int(args.func(args) or 0)
+        return int(args.func(args) or 0)
     except IntegrationError as err:
         print(f"winchocp: integration failed: {_one_line(err)}", file=sys.stderr)
         return 1

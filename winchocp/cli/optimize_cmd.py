@@ -41,7 +41,7 @@ def register(sub) -> None:
 def run_optimize(args) -> int:
     import json
 
-    from ..fileio import write_atomic
+    from ..fileio import output_set, write_atomic
     from ..optimize import optimize
     from ..plotting_optimal import plot_optimal
 
@@ -53,11 +53,12 @@ def run_optimize(args) -> int:
                    intervals=args.intervals, degree=args.degree, control=args.control)
     stem = f"optimal_{res.case}_{res.objective}"
     written = []
-    if args.out is not None:
-        written.append(write_atomic(args.out / f"{stem}.json",
-                                    json.dumps(res.to_dict(trajectory=True), indent=2) + "\n"))
-    if args.plot:
-        written.append(plot_optimal(res, (args.out or Path(".")) / f"{stem}.png"))
+    with output_set():  # the JSON and the PNG appear together, or neither
+        if args.out is not None:
+            written.append(write_atomic(args.out / f"{stem}.json",
+                                        json.dumps(res.to_dict(trajectory=True), indent=2) + "\n"))
+        if args.plot:
+            written.append(plot_optimal(res, (args.out or Path(".")) / f"{stem}.png"))
     if args.json:
         emit_json(res.to_dict())
         for path in written:

@@ -29,7 +29,7 @@ def _key_numbers(spec, label, traj) -> dict:
 
 def run_reproduce(args) -> int:
     from .. import casefiles
-    from ..fileio import write_atomic
+    from ..fileio import output_set, write_atomic
     from ..plotting import plot_figure
     from ..simulate import simulate
 
@@ -43,19 +43,20 @@ def run_reproduce(args) -> int:
             raise unknown_name("case file", missing[0], known)
         specs = [s for s in specs if s.stem in args.only]
     rows, optimal = [], []
-    for k, spec in enumerate(specs, 1):
-        print(f"[{k}/{len(specs)}] Fig. {spec.figure}: {spec.title}", file=sys.stderr, flush=True)
-        if spec.kind == "optimize":
-            optimal.append(_optimal_figure(spec, args.out))
-            continue
-        trajs = [simulate(spec.case, run.params, method=spec.method, t_end=spec.t_end)
-                 for run in spec.runs]
-        plot_figure(spec, trajs, args.out / f"{spec.stem}.png")
-        rows += [_key_numbers(spec, run.label, tr) for run, tr in zip(spec.runs, trajs)]
-    table = _table(rows, optimal)
-    write_atomic(args.out / "key_numbers.json",
-                 json.dumps(jsonable({"simulations": rows, "optimal": optimal}), indent=2) + "\n")
-    write_atomic(args.out / "key_numbers.txt", table)
+    with output_set():  # every figure and table appears at the end, or none (on an error)
+        for k, spec in enumerate(specs, 1):
+            print(f"[{k}/{len(specs)}] Fig. {spec.figure}: {spec.title}", file=sys.stderr, flush=True)
+            if spec.kind == "optimize":
+                optimal.append(_optimal_figure(spec, args.out))
+                continue
+            trajs = [simulate(spec.case, run.params, method=spec.method, t_end=spec.t_end)
+                     for run in spec.runs]
+            plot_figure(spec, trajs, args.out / f"{spec.stem}.png")
+            rows += [_key_numbers(spec, run.label, tr) for run, tr in zip(spec.runs, trajs)]
+        table = _table(rows, optimal)
+        write_atomic(args.out / "key_numbers.json",
+                     json.dumps(jsonable({"simulations": rows, "optimal": optimal}), indent=2) + "\n")
+        write_atomic(args.out / "key_numbers.txt", table)
     print(table)
     print(f"figures and tables written to {args.out}/", file=sys.stderr)
     failed = [o for o in optimal if o["status"] != "optimal"]

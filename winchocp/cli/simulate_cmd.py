@@ -29,21 +29,22 @@ def register(sub) -> None:
 
 
 def run_simulate(args) -> int:
-    from ..fileio import write_atomic
+    from ..fileio import output_set, write_atomic
     from ..simulate import simulate
 
     traj = simulate(args.case, parse_sets(args.sets), method=args.method, t_end=args.t_end,
                     rtol=args.rtol, atol=args.atol)
     report = traj.report()
-    if args.out is not None:
-        write_atomic(args.out / f"{traj.case}_trajectory.csv", traj.to_csv())
-        write_atomic(args.out / f"{traj.case}_simulation.json", json.dumps(report, indent=2) + "\n")
-    if args.plot:
-        from ..plotting import plot_trajectory
+    with output_set():  # the CSV, JSON and PNG appear together, or none of them
+        if args.out is not None:
+            write_atomic(args.out / f"{traj.case}_trajectory.csv", traj.to_csv())
+            write_atomic(args.out / f"{traj.case}_simulation.json", json.dumps(report, indent=2) + "\n")
+        if args.plot:
+            from ..plotting import plot_trajectory
 
-        path = plot_trajectory(traj, (args.out or Path(".")) / f"{traj.case}_trajectory.png")
-        if not args.json:
-            print(f"plot written to {path}")
+            path = plot_trajectory(traj, (args.out or Path(".")) / f"{traj.case}_trajectory.png")
+    if args.plot and not args.json:
+        print(f"plot written to {path}")
     if args.json:
         emit_json(report)
     else:

@@ -158,7 +158,7 @@ def plot_sweep(rows: list[dict], case: str, param: str, path: Path, unit: str = 
 def run_sweep(args) -> int:
     import numpy as np
 
-    from ..fileio import write_atomic
+    from ..fileio import output_set, write_atomic
     from ..models import get_model
 
     if not 1 <= args.num <= MAX_SWEEP:
@@ -173,9 +173,10 @@ def run_sweep(args) -> int:
     if all(not math.isfinite(r["threshold"]) for r in rows):
         raise InfeasibleError("M", f"no threshold in reach for any {args.param}: {rows[0]['error']}")
     stem = args.out / f"threshold_sweep_{model.name}_{args.param}"
-    csv = write_atomic(stem.with_suffix(".csv"), to_csv(rows))
-    png = plot_sweep(rows, model.name, args.param, stem.with_suffix(".png"),
-                     model.parameter_map[args.param].unit)
+    with output_set():  # the CSV and the PNG appear together, or neither
+        csv = write_atomic(stem.with_suffix(".csv"), to_csv(rows))
+        png = plot_sweep(rows, model.name, args.param, stem.with_suffix(".png"),
+                         model.parameter_map[args.param].unit)
     missing = sum(not math.isfinite(r["threshold"]) for r in rows)
     note = f" ({missing} without a threshold in reach: see the error column)" if missing else ""
     print(f"{len(rows)} threshold{'' if len(rows) == 1 else 's'} written to {csv} and {png}{note}")
