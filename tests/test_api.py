@@ -221,6 +221,15 @@ def test_bad_option_value_lists_the_choices():
         assert choice in str(info.value)
 
 
+@pytest.mark.parametrize("value", ["50", " 5 ", "1_000", None, [50]])
+def test_a_string_is_not_a_number(value):
+    """float("1_000") == 1000: strings were converted quietly (an audit); the CLI turns
+    `--set M=50` into a number itself."""
+    with pytest.raises(ParameterError, match="is not a number") as info:
+        get_model("ex1").resolve({"M": value})
+    assert info.value.name == "M"
+
+
 @pytest.mark.parametrize("value", [True, False])
 def test_boolean_is_not_a_number(value):
     # `--set M=true` reaches the API as M=True; float(True) == 1.0 must not be accepted as a
@@ -231,8 +240,8 @@ def test_boolean_is_not_a_number(value):
 
 
 def test_valid_edge_values_are_accepted():
-    values, _ = get_model("ex1").resolve({"x0": 0, "M": "50", "v0": -1.0})
-    assert values["M"] == 50.0
+    values, _ = get_model("ex1").resolve({"x0": 0, "M": np.int64(50), "v0": np.float32(-1.0)})
+    assert values["M"] == 50.0 and values["v0"] == -1.0
     values, _ = get_model("ex1").resolve({"x0": 20})  # x0 = l is on the rope
     assert values["x0"] == 20.0
     values, _ = get_model("ex4").resolve({"alpha": 0})  # alpha >= 0
@@ -399,3 +408,76 @@ def test_errors_pickle():
         assert getattr(back, "name", None) == getattr(err, "name", None)
         assert getattr(back, "t", None) == getattr(err, "t", None)
 
+
+
+# -- found by an audit of the API (each raised a raw error, or was accepted silently) --------
+@pytest.mark.parametrize("call, name", [
+    (lambda: simulate("ex1", torque={}), "torque"),
+    (lambda: simulate("ex1", torque=([0, 1], ["50"])), "torque"),   # a string is no torque
+    (lambda: simulate("ex1", torque=([0, 1], [True])), "torque"),
+    (lambda: simulate_many("ex1", None), "param_sets"),
+    (lambda: simulate_many("ex1", 5), "param_sets"),
+    (lambda: winchocp.optimize("ex1", params="Mmax=80"), "params"),
+    (lambda: winchocp.optimize("ex1", bounds="v_max"), "bounds"),
+    (lambda: winchocp.optimize("ex1", params={"Mmax": 1e300}), "Mmax"),   # OverflowError before
+    (lambda: winchocp.optimize("ex1", intervals=5000), "intervals"),   # above max_intervals
+    (lambda: winchocp.optimize("ex1", refine="no"), "refine"),
+    (lambda: winchocp.optimize("ex1", verify_result=1), "verify_result"),
+    (lambda: get_model("ex3").dae("bending"), "options"),
+    (lambda: simulate("ex1", {"M": 1e250}, raise_on_failure="false"), "raise_on_failure"),
+    (lambda: winchocp.threshold("ex3", verify="false"), "verify"),
+    (lambda: winchocp.threshold("ex3", atol=0.0), "atol"),   # CVODES refused it: CV_ILL_INPUT
+    (lambda: winchocp.threshold("ex3", options={"gr": 0.044}), "gr"),   # a parameter, not an option
+    (lambda: winchocp.threshold("ex3", start=winchocp.threshold("ex1")), "start"),
+    (lambda: simulate_many("ex1", [{"M": 50}, {"M": "x"}]), "M"),
+])
+def test_bad_arguments_raise_a_named_parameter_error(call, name):
+    with pytest.raises(ParameterError) as info:
+        call()
+    assert info.value.name == name
+
+
+def test_a_bad_entry_of_a_batch_is_named_by_its_index():
+    with pytest.raises(ParameterError, match=r"param_sets\[1\]"):
+        simulate_many("ex1", [{"M": 50}, {"M": -1, "m": -2}])
+
+
+def test_numpy_scalars_count_as_what_they_hold():
+    res = winchocp.threshold("ex3", {"bending": np.False_}, rtol=np.float32(1e-10), max_torque=np.float32(60),
+                             grid=np.int64(101), verify=np.True_)
+    assert res.status == "verified" and res.options["bending"] is False
+    runs = simulate_many("ex1", [{"M": 50.0 + k} for k in range(4)], method="cvodes", workers=np.int64(1))
+    assert all(r.status == "fully_wound" for r in runs)
+
+
+def test_a_torque_schedule_is_what_params_M_reports():
+    """A one-value schedule replaces M: the result said M = 60 while the drum got 50 N m."""
+    tr = simulate("ex1", {"M": 60}, torque=([0, 1], [50]))
+    assert tr.params["M"] == 50.0
+    assert simulate("ex1", torque=([0, 1, 2], [50, 55])).params["M"] is None
+
+
+def test_results_are_frozen_down_to_their_numbers():
+    tr = simulate("ex1", {"M": 50}, method="cvodes", t_end=2)
+    for arr in (tr.x, tr.t, tr.S, tr.extra["work"]):
+        with pytest.raises(ValueError, match="read-only"):
+            arr[0] = 1.0
+    opt = winchocp.optimize("ex1", intervals=20, refine=False, verify_result=False)
+    with pytest.raises(ValueError, match="read-only"):
+        opt.M[:] = 0.0
+    assert np.all(np.abs(opt.torque_schedule()[1]) <= 80.0 + 1e-9)
+
+
+def test_optimize_twice_gives_the_same_answer():
+    """A repeated call restarted IPOPT from the previous solution and wandered within the
+    tolerance (case 1 effort: 7774.896288 then 7774.896325); now the cached solution of the
+    identical problem on the identical mesh is the answer."""
+    a = winchocp.optimize("ex1", "effort", intervals=40, params={"T": 8.0})
+    b = winchocp.optimize("ex1", "effort", intervals=40, params={"T": 8.0})
+    assert b.objective_value == a.objective_value and np.array_equal(a.M, b.M) and b.status == a.status
+    assert b.iterations == 0
+
+
+def test_objective_and_control_names_in_any_letter_case():
+    res = winchocp.optimize("ex1", "TIME", intervals=20, refine=False, verify_result=False, control="Constant")
+    assert res.objective == "time"

@@ -321,7 +321,8 @@ class Transcription:
         self.solver = ca.nlpsol(f"ocp_{case}_{objective}", "ipopt", nlp,
                                 dict(self._solver_opts, **WARM_OPTIONS))
         self._cold_solver = None
-        self._last: tuple[np.ndarray, Solution] | None = None
+        #: (problem numbers, mesh fractions, solution) of the last successful solve
+        self._last: tuple[np.ndarray, np.ndarray, Solution] | None = None
         self.build_s = time.perf_counter() - t_build
 
     # -- numbers of a problem -----------------------------------------------------------------
@@ -458,13 +459,27 @@ class Transcription:
         re-solve after a small parameter change); None otherwise."""
         if self._last is None:
             return None
-        old, sol = self._last
+        old, _, sol = self._last
         new = self._numbers(prob)
         if not np.array_equal(np.isnan(old), np.isnan(new)):
             return None
         ok = ~np.isnan(new)
         change = np.abs(new[ok] - old[ok]) / np.maximum(np.abs(old[ok]), 1e-3)
         return sol if change.size == 0 or change.max() <= rel else None
+
+    def same_problem(self, prob: Mapping[str, Any], fracs: Sequence[np.ndarray]) -> "Solution | None":
+        """The last solution if it was solved for exactly these numbers on exactly this mesh:
+        a repeated call then returns the same answer, bit for bit, without a solve (a restart
+        from it would wander within the tolerance: 7774.896288 then 7774.896325 for case 1
+        ``effort``; an audit)."""
+        if self._last is None:
+            return None
+        old, old_fracs, sol = self._last
+        new = self._numbers(prob)
+        flat = _flat(fracs)
+        same = (np.array_equal(old, new, equal_nan=True) and old_fracs.shape == flat.shape
+                and np.array_equal(old_fracs, flat))
+        return sol if same else None
 
     @property
     def cold_solver(self):
@@ -508,7 +523,7 @@ class Transcription:
                        objective=f, arcs=arcs, w=w, lam_g=lam_g, lam_x=lam_x,
                        peak=float(w[self.W.slice("peak")][0]) if self.objective == "peak" else None)
         if out.success:
-            self._last = (self._numbers(prob), out)
+            self._last = (self._numbers(prob), _flat(fracs), out)
         return out
 
     def unpack(self, w: np.ndarray, fracs, prob) -> list[ArcSolution]:
@@ -549,6 +564,11 @@ class Transcription:
             x_prev = Xc[:, -1:]
             t_arc += Dur
         return out
+
+
+def _flat(fracs: Sequence[np.ndarray]) -> np.ndarray:
+    """The mesh fractions of all arcs as one vector."""
+    return np.concatenate([np.asarray(f, float).ravel() for f in fracs])
 
 
 def _call_quietly(solver: ca.Function, **args) -> dict:

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from .ocp_parts import dae_functions
+from . import checks
 from .errors import InfeasibleError, ParameterError
 from .models import get_model
 
@@ -28,24 +29,18 @@ OBJECTIVES = ("time", "effort", "peak")
 # ---------------------------------------------------------------------------------------
 # parameters of the optimal-control problem
 # ---------------------------------------------------------------------------------------
-def _number(name: str, low: float = -math.inf, low_open: bool = True, allowed: str = ""):
+def _number(name: str, low: float = -math.inf, low_open: bool = True, allowed: str = "",
+            high: float = math.inf):
     def check(value: Any) -> float:
-        try:
-            if isinstance(value, bool):
-                raise TypeError
-            out = float(value)
-        except (TypeError, ValueError):
-            raise ParameterError(name, f"{value!r} is not a number", allowed) from None
-        if not math.isfinite(out) or out < low or (low_open and out == low):
-            raise ParameterError(name, f"{value!r} is out of range", allowed)
-        return out
+        return checks.number(name, value, low, high, low_open=low_open, high_open=True, allowed=allowed)
     return check
 
 
 #: name -> (unit, default, description, checker)
 OCP_PARAMETERS = {
+    # (an upper end: Mmax = 1e300 overflowed the objective's scale Mmax^2 T)
     "Mmax": ("N m", DEFAULT_MMAX, "torque bound, |M| <= Mmax",
-             _number("Mmax", 0.0, True, "a finite number > 0 N m")),
+             _number("Mmax", 0.0, True, "a number with 0 < Mmax < 1e100 N m", high=1e100)),
     "T": ("s", None, "final time of objectives effort and peak (default per case)",
           _number("T", 0.0, True, "a finite number > 0 s")),
     "target": ("m", None, "final wound length x(T) (default l, the whole rope)",
@@ -175,8 +170,8 @@ def _setup(case, objective, params, bounds) -> Problem:
     if objective not in OBJECTIVES:
         raise ParameterError("objective", f"{objective!r} is not an objective", " or ".join(OBJECTIVES))
     model = get_model(case)
-    merged = dict(params or {})
-    for key, value in (bounds or {}).items():
+    merged = checks.mapping("params", params, "{'Mmax': 80}")
+    for key, value in checks.mapping("bounds", bounds, "{'v_max': 2.0}").items():
         if key not in OCP_PARAMETERS:
             raise ParameterError(key, "not a bound of the optimal-control problem",
                                  ", ".join(OCP_PARAMETERS))

@@ -60,7 +60,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -75,6 +75,7 @@ from .ocp_arcs import (CONTROL_KINDS, INTERIOR_KINDS, _arcs_from_structure, _ban
                        _with_taut_junctions, projection_error)
 from .ocp_guess import Guess, simulated_guess, solution_guess
 from .ocp_verify import verify
+from . import checks
 from .errors import InfeasibleError, ParameterError
 
 __all__ = ["DEFAULT_MMAX", "DEFAULT_T", "OBJECTIVES", "OCP_PARAMETERS", "default_T", "ocp_parameters",
@@ -101,6 +102,9 @@ def _solve(pr: Problem, arcs, fracs, guess: Callable, durations, degree, warm: S
     if pr.objective == "peak":
         prob["peak_guess"] = (warm.peak if warm is not None and warm.peak is not None
                               else float(np.max(np.abs(guess(np.linspace(0, sum(durations), 50))[3]))))
+    same = tr.same_problem(prob, fracs)
+    if same is not None:  # solved before, numbers and mesh identical: no IPOPT iteration needed
+        return tr, replace(same, iterations=0, solve_s=0.0)
     t0 = time.perf_counter()
     start = tr.restart_point(prob)
     sol = tr.solve(prob, fracs, start.w, warm=start) if start is not None else None
@@ -206,9 +210,11 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     ``case``: ``ex1`` .. ``ex4``.  ``objective``: ``time`` (min T), ``effort`` (min of the
     integral of M^2 over a fixed ``T``) or ``peak`` (min max |M| over a fixed ``T``).
     ``params``: model parameters and options (paper data by default) and the problem's
-    parameters ``Mmax`` (80 N m), ``T`` (per case, :data:`DEFAULT_T`), ``target`` (l),
-    ``taut_margin`` (0 N/kg), ``v_max``, ``dM_max`` (unbounded); the latter may also be
-    given in ``bounds``.  ``intervals``, ``degree``: the first, uniform Radau IIA mesh.
+    parameters ``Mmax`` (N m, default 80), ``T`` (s, per case, :data:`DEFAULT_T`), ``target``
+    (m, default l), ``taut_margin`` (N/kg, default 0), ``v_max`` (m/s) and ``dM_max``
+    (N m/s; both unbounded by default); the latter may also be given in ``bounds``.
+    ``objective`` and ``control`` are not case-sensitive.  ``intervals`` (2 ..
+    ``max_intervals``), ``degree`` (1 .. 9): the first, uniform Radau IIA mesh.
 
     ``control``: the torque on interior arcs, ``constant`` (piecewise constant per
     interval, the default) or ``linear`` (continuous piecewise linear); bang arcs carry the
@@ -226,25 +232,28 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     ``max_intervals`` intervals.  With ``dM_max`` no structure is detected (the arcs stay
     free) and only the mesh is refined.  ``verify_result=False`` skips the re-simulation.
     A fixed ``T`` is first checked against the minimum time.
+
+    Every NLP is built once per case, option set and mesh and kept: a later call restarts
+    IPOPT from its last solution when the numbers changed by less than 10 % (a re-solve), so
+    its answer agrees with a fresh process's within the tolerances above, not bit for bit;
+    an identical repeated call returns the identical result (no IPOPT iteration).
+    ``winchocp.collocation.clear_cache()`` forgets them.
     """
     from .results.optimal import OptimalResult
 
     t_start = time.perf_counter()
-    if not isinstance(intervals, (int, np.integer)) or isinstance(intervals, bool) or intervals < 2:
-        raise ParameterError("intervals", f"{intervals!r} is not a valid number of intervals",
-                             "an integer >= 2")
-    if not isinstance(degree, (int, np.integer)) or isinstance(degree, bool) or not 1 <= degree <= 9:
-        raise ParameterError("degree", f"{degree!r} is not a valid collocation degree",
-                             "an integer in [1, 9]")
+    max_refinements = checks.integer("max_refinements", max_refinements, 0)
+    max_intervals = checks.integer("max_intervals", max_intervals, 2)
+    # the first mesh within the refinement's own cap (10**6 intervals ran the machine out of memory)
+    intervals = checks.integer("intervals", intervals, 2, max(max_intervals, 2))
+    degree = checks.integer("degree", degree, 1, 9)
     for name, value in (("tol", tol), ("state_tol", state_tol), ("path_tol", path_tol)):
-        if value is None and name == "tol":
-            continue
-        if (isinstance(value, (bool, str)) or not isinstance(value, (int, float, np.floating, np.integer))
-                or not (math.isfinite(value) and value > 0)):
-            raise ParameterError(name, f"{value!r} is not a positive tolerance", f"a number with {name} > 0")
-    for name, value, low in (("max_refinements", max_refinements, 0), ("max_intervals", max_intervals, 2)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-            raise ParameterError(name, f"{value!r} is not an integer >= {low}", f"an integer >= {low}")
+        if value is not None or name != "tol":
+            checks.number(name, value, 0.0, math.inf, low_open=True, high_open=True,
+                          allowed=f"a number with {name} > 0")
+    refine, verify_result = checks.flag("refine", refine), checks.flag("verify_result", verify_result)
+    control = control.lower() if isinstance(control, str) else control
+    objective = objective.lower() if isinstance(objective, str) else objective
     if control not in CONTROL_KINDS:
         raise ParameterError("control", f"{control!r} is not a torque representation",
                              " or ".join(CONTROL_KINDS))

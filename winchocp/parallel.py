@@ -20,6 +20,7 @@ from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Callable, Sequence
 
+from .checks import integer
 from .errors import ParameterError
 
 #: a worker process is worth its start-up cost only with at least this many runs
@@ -32,9 +33,10 @@ def worker_count(workers: Any) -> int | Callable:
     if callable(workers):
         return workers
     allowed = "an integer >= 1, -1 (every core) or a map-like callable"
-    if isinstance(workers, bool) or not isinstance(workers, int) or not (workers >= 1 or workers == -1):
-        raise ParameterError("workers", f"{workers!r} is not a worker count", allowed)
-    return (os.cpu_count() or 1) if workers == -1 else workers
+    count = integer("workers", workers, -1, allowed=allowed)
+    if count == 0:
+        raise ParameterError("workers", "0 is not a worker count", allowed)
+    return (os.cpu_count() or 1) if count == -1 else count
 
 
 def chunks(items: Sequence, count: int) -> list[list]:

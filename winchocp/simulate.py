@@ -12,10 +12,11 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from . import checks
 from .errors import IntegrationError, ParameterError
 from .events import crossings, locate
 from .fastcall import buffered
@@ -63,6 +64,7 @@ class _Run:
     pieces: list = field(default_factory=list)  # (t, X, W, p, Z) of stored output points
     events: list = field(default_factory=list)
     stats: dict = field(default_factory=lambda: dict(integrator_calls=0, steps=0, rhs_evals=0, jac_evals=0))
+    schedule: bool = False  # the torque comes from a schedule, not from M
 
     def p(self, model) -> list[float]:
         seg = int(np.searchsorted(self.breaks, self.t, side="right") - 1)
@@ -91,28 +93,13 @@ class _Run:
                             None if Z is None else np.broadcast_to(Z, t.shape)))
 
 
-def _check_setting(name: str, value: Any, low: float, high: float, below: str | None = None) -> float:
-    """``value`` as a float in (low, high); with ``below`` (why smaller values fail), in
-    [low, high) with low > 0, and that reason given for a positive value under ``low``."""
-    allowed = f"a number with {low:g} {'<=' if below else '<'} {name} < {high:g}"
-    if isinstance(value, (bool, np.bool_, str, bytes)):  # float("5") would pass
-        raise ParameterError(name, f"{value!r} is not a number", allowed)
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(name, f"{value!r} is not a number", allowed) from None
-    if below and 0 < value < low:
-        raise ParameterError(name, f"{value!r} {below}", allowed)
-    if not (math.isfinite(value) and (low <= value if below else low < value) and value < high):
-        raise ParameterError(name, f"{value!r} is out of range", allowed)
-    return value
-
-
 def _torque_schedule(torque) -> tuple[np.ndarray, np.ndarray]:
     try:
-        breaks = np.asarray(torque[0], dtype=float)
-        values = np.asarray(torque[1], dtype=float)
-    except (TypeError, ValueError, IndexError):
+        raw = [np.asarray(torque[0]), np.asarray(torque[1])]
+        if not all(a.dtype.kind in "iuf" for a in raw):  # strings ("50") and bools are no torques
+            raise TypeError
+        breaks, values = (a.astype(float) for a in raw)
+    except (TypeError, ValueError, IndexError, KeyError):
         breaks = values = np.zeros(0)
     ok = (breaks.ndim == 1 and breaks.size >= 2 and values.shape == (breaks.size - 1,)
           and np.all(np.diff(breaks) > 0) and np.all(np.isfinite(values)) and breaks[0] == 0
@@ -132,8 +119,9 @@ def simulate(case, params: Mapping[str, Any] | None = None, *, method: str = "id
 
     ``case``: ``ex1`` .. ``ex4`` or an alias.  ``params`` maps parameter and option names
     (``winchocp cases`` lists them) to values; missing ones take the paper's data.
-    ``method``: ``idas`` (the DAE, S algebraic) or ``cvodes`` (the ODE form).
-    ``t_end`` (s) defaults per case.  ``torque=(t_breaks, values)`` replaces the constant
+    ``method``: ``idas`` (the DAE, S algebraic) or ``cvodes`` (the ODE form), in any letter
+    case.  ``rtol`` (1e-14 .. 1) and ``atol`` (m and m/s, 1e-30 .. 1): the integrator's
+    relative and absolute tolerances.  ``t_end`` (s) defaults per case.  ``torque=(t_breaks, values)`` replaces the constant
     torque ``M`` by a piecewise-constant one (``values[i]`` on ``[t_breaks[i], t_breaks[i+1])``,
     the last value held; ``t_end`` then defaults to ``t_breaks[-1]``).  ``n_points``: output
     intervals per span of the case's default ``t_end`` (or of ``t_end`` if shorter); values
@@ -142,8 +130,9 @@ def simulate(case, params: Mapping[str, Any] | None = None, *, method: str = "id
     :class:`~winchocp.errors.IntegrationError` carrying the partial trajectory
     (``raise_on_failure=False`` returns it with status ``failed``).
     """
-    traj = simulate_many(case, [params or {}], method=method, t_end=t_end, rtol=rtol, atol=atol,
-                         torque=torque, n_points=n_points)[0]
+    raise_on_failure = checks.flag("raise_on_failure", raise_on_failure)
+    traj = simulate_many(case, [{} if params is None else params], method=method, t_end=t_end, rtol=rtol,
+                         atol=atol, torque=torque, n_points=n_points)[0]
     if traj.status == "failed" and raise_on_failure:
         raise IntegrationError(traj.message, traj.t_final, traj)
     return traj
@@ -155,7 +144,9 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
                   n_points: int = 400, workers: int | Callable = 1) -> list[Trajectory]:
     """Simulate many parameter sets of one case at once; failures are returned as data.
 
-    Runs that share an option set advance in lockstep, one mapped integrator call per
+    ``param_sets``: a sequence of ``params`` mappings (a bad entry is named by its index);
+    ``method``, ``t_end``, ``rtol``, ``atol``, ``torque`` and ``n_points`` as in
+    :func:`simulate`, the same for every run.  Runs that share an option set advance in lockstep, one mapped integrator call per
     stretch.  ``workers`` > 1 (or -1: every core) splits the batch over that many
     processes (at least 32 runs each; they stay alive for the next batch:
     :mod:`winchocp.parallel`); a map-like callable is
@@ -167,23 +158,30 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
     method = method.lower() if isinstance(method, str) else method  # as case and option names
     if method not in METHODS:
         raise ParameterError("method", f"{method!r} is not a known integrator", " or ".join(METHODS))
-    rtol = _check_setting("rtol", rtol, RTOL_MIN, 1.0, below="is below what double precision resolves")
+    rtol = checks.number("rtol", rtol, RTOL_MIN, 1.0, high_open=True, allowed=f"a number with {RTOL_MIN:g} "
+                         "<= rtol < 1", below="is below what double precision resolves")
     # IDAS was seen never to return below atol ~1e-200 (case 1)
-    atol = _check_setting("atol", atol, ATOL_MIN, 1.0, below="is below what the integrators resolve "
-                          "on these states (metres and m/s)")
+    atol = checks.number("atol", atol, ATOL_MIN, 1.0, high_open=True,
+                         allowed=f"a number with {ATOL_MIN:g} <= atol < 1",
+                         below="is below what the integrators resolve on these states (metres and m/s)")
     schedule = None if torque is None else _torque_schedule(torque)
     if t_end is None:
         t_end = model.t_end if schedule is None else float(schedule[0][-1])
-    t_end = _check_setting("t_end", t_end, 0.0, math.inf)
-    if (isinstance(n_points, bool) or not isinstance(n_points, (int, np.integer))
-            or not 2 <= n_points <= MAX_POINTS):
-        raise ParameterError("n_points", f"{n_points!r} is not an integer from 2 to {MAX_POINTS:,}",
-                             f"an integer with 2 <= n_points <= {MAX_POINTS:,}")
-    if isinstance(param_sets, Mapping):
-        raise ParameterError("param_sets", "expected a sequence of parameter mappings", "[{...}, ...]")
+    t_end = checks.number("t_end", t_end, 0.0, math.inf, low_open=True, high_open=True,
+                          allowed="a finite number with t_end > 0 (s)")
+    n_points = checks.integer("n_points", n_points, 2, MAX_POINTS)
+    if isinstance(param_sets, (Mapping, str, bytes)) or not isinstance(param_sets, Iterable):
+        raise ParameterError("param_sets", f"{type(param_sets).__name__} is not a sequence of parameter "
+                             "mappings", "a list of mappings, e.g. [{'M': 50}, {'M': 60}]")
     param_sets = list(param_sets)  # read once (it may be an iterator)
-
-    resolved = [model.resolve(params) for params in param_sets]  # bad input raises here
+    resolved = []
+    for k, params in enumerate(param_sets):  # bad input raises here, naming the entry of a batch
+        try:
+            resolved.append(model.resolve(params))
+        except ParameterError as err:
+            if len(param_sets) == 1:
+                raise
+            raise ParameterError(err.name, f"{err.message} (param_sets[{k}])", err.allowed) from None
     workers = worker_count(workers)
     if workers != 1:
         for key in {model.option_key(options) for _, options in resolved}:  # inherited by forked workers
@@ -200,7 +198,7 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
         start = dict(values, M=float(torques[0]))  # the torque of the start, a schedule's first one
         upward = lambda: float(buffered(dae.acceleration_function)(0.0, x0, 0.0, model.p_vector(start, 1))[0][0, 0])  # noqa: E731
         mode = dae.initial_mode(values, x0[0], x0[1], upward)
-        run = _Run(values, options, breaks, torques, t_end, x0, mode)
+        run = _Run(values, options, breaks, torques, t_end, x0, mode, schedule=schedule is not None)
         run.keep(0.0, x0, 0.0, run.p(model))
         runs.append(run)
         groups.setdefault(model.option_key(options), []).append(run)
@@ -546,8 +544,8 @@ def _assemble(model, dae: DAE, runs: list[_Run], method, rtol, atol) -> list[Tra
                 energy = o["kinetic"] + o["potential"]
                 energy_error = float(np.max(np.abs(W[sl] - (energy - energy[0]))))
         params = dict(r.values)
-        if len(r.torques) > 1:
-            params["M"] = None  # a torque schedule was given
+        if r.schedule:  # the torque of a schedule, not M: its value if it has one, else None
+            params["M"] = float(r.torques[0]) if len(r.torques) == 1 else None
         result.append(Trajectory(
             case=model.name, method=method, params=params, options=dict(r.options),
             t=t[sl], x=X[0, sl], v=X[1, sl], S=o["S"], omega=o["omega"], r=o["r"], ms=o["ms"],

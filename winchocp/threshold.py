@@ -37,7 +37,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .errors import InfeasibleError, ParameterError
+from . import checks
+from .errors import InfeasibleError, ParameterError, unknown_name
 from .models import get_model
 from .results.threshold import ThresholdResult
 from .threshold_kernel import GRID, kernel
@@ -50,11 +51,11 @@ def threshold_inputs(model, params: Mapping[str, Any] | None = None,
                      options: Mapping[str, Any] | None = None) -> tuple[dict, dict]:
     """The checked (values, options) of a threshold computation: every name but ``M`` (the
     unknown), from rest, with rope left to wind; a name in both mappings must agree."""
-    for name, given in (("params", params), ("options", options)):
-        if given is not None and not isinstance(given, Mapping):
-            raise ParameterError(name, f"{type(given).__name__} {given!r} is not a mapping",
-                                 "a mapping of names to values, e.g. {'gr': 0.02}")
-    params, options = dict(params or {}), dict(options or {})
+    params = checks.mapping("params", params, "{'gr': 0.02}")
+    options = checks.mapping("options", options, "{'bending': False}")
+    for name in options:  # a physical value given as an option was used silently (an audit)
+        if name not in model.option_map:
+            raise unknown_name(f"option of case {model.name}", name, model.option_map)
     for name in set(params) & set(options):
         if params[name] != options[name]:
             raise ParameterError(name, f"given as {params[name]!r} in params and {options[name]!r} "
@@ -92,15 +93,15 @@ def threshold(case, params: Mapping[str, Any] | None = None, options: Mapping[st
     started = time.perf_counter()
     model = get_model(case)
     values, opts = threshold_inputs(model, params, options)
-    for name, val, lo in (("rtol", rtol, 1e-15), ("atol", atol, 0.0), ("htol", htol, 1e-15)):
-        if isinstance(val, bool) or not (isinstance(val, (int, float)) and lo <= val < 1e-3):
-            raise ParameterError(name, f"{val!r} is out of range", f"a number in [{lo:g}, 1e-3)")
-    if isinstance(grid, bool) or not isinstance(grid, (int, np.integer)) or grid < 50:
-        # the survey finds the minimum of the speed along the run; a handful of points misses it
-        raise ParameterError("grid", f"{grid!r} is not a survey size", "an integer >= 50 (default 401)")
-    if max_torque is not None and (isinstance(max_torque, bool) or not isinstance(max_torque, (int, float))
-                                   or not (math.isfinite(max_torque) and max_torque > 0)):
-        raise ParameterError("max_torque", f"{max_torque!r} is not a torque bound", "a finite number > 0 (N m)")
+    rtol = checks.number("rtol", rtol, 1e-15, 1e-3, high_open=True)
+    atol = checks.number("atol", atol, 0.0, 1e-3, low_open=True, high_open=True)  # CVODES refuses 0
+    htol = checks.number("htol", htol, 1e-15, 1e-3, high_open=True)
+    # the survey finds the minimum of the speed along the run; a handful of points misses it
+    grid = checks.integer("grid", grid, 50, allowed="an integer >= 50 (default 401)")
+    verify = checks.flag("verify", verify)
+    if max_torque is not None:
+        max_torque = checks.number("max_torque", max_torque, 0.0, math.inf, low_open=True, high_open=True,
+                                   allowed="a finite number > 0 (N m)")
     K = kernel(model, opts, float(rtol), float(atol), int(grid))
     job = _Solve(K, values, math.inf, float(htol))
     tmax = job.static_max()
@@ -108,7 +109,8 @@ def threshold(case, params: Mapping[str, Any] | None = None, options: Mapping[st
     if start is not None and not isinstance(start, ThresholdResult):
         raise ParameterError("start", f"{type(start).__name__} is not a ThresholdResult", "a ThresholdResult")
     if start is not None and start.case != model.name:
-        start = None
+        raise ParameterError("start", f"a result of case {start.case}, not of {model.name}",
+                             f"a ThresholdResult of case {model.name}")
     out = job.solve_x(start) if K.kind == "x" else job.solve_t(start)
     if out["M"] > job.max_torque:
         raise InfeasibleError("M", f"the threshold {out['M']:.6g} N m exceeds the search range "

@@ -20,6 +20,7 @@ from typing import Any, Callable, Mapping
 import casadi as ca
 import numpy as np
 
+from ..checks import is_number, mapping
 from ..errors import ParameterError, unknown_name
 from ..fastcall import buffered
 
@@ -58,13 +59,11 @@ class Parameter:
         return f"a finite number in {lo}{self.low:g}, {self.high:g}{hi} ({self.unit})"
 
     def check(self, value: Any) -> float:
-        """Return ``value`` as a float, or raise :class:`ParameterError`."""
-        if isinstance(value, (bool, np.bool_)):
+        """Return ``value`` as a float, or raise :class:`ParameterError` (a string is not a
+        number: ``"5"`` is refused, as ``True`` is)."""
+        if not is_number(value):
             raise ParameterError(self.name, f"{value!r} is not a number", self.allowed)
-        try:
-            value = float(value)
-        except (TypeError, ValueError):
-            raise ParameterError(self.name, f"{value!r} is not a number", self.allowed) from None
+        value = float(value)
         bad = not math.isfinite(value)
         bad |= value < self.low or (self.low_open and value == self.low)
         bad |= value > self.high or (self.high_open and value == self.high)
@@ -87,6 +86,8 @@ class Option:
         return " or ".join(_fmt_choice(c) for c in self.choices)
 
     def check(self, value: Any) -> Any:
+        if isinstance(value, np.bool_):
+            value = bool(value)
         if isinstance(value, str) and all(isinstance(c, bool) for c in self.choices):
             value = {"true": True, "false": False}.get(value.strip().lower(), value)
         for choice in self.choices:
@@ -249,7 +250,7 @@ class Model:
 
     def option_key(self, options: Mapping[str, Any] | None) -> tuple:
         merged = {o.name: o.default for o in self.options}
-        for key, value in (options or {}).items():
+        for key, value in mapping("options", options, "{'bending': False}").items():
             if key not in self.option_map:
                 raise unknown_name(f"option of case {self.name}", key, self.option_map)
             merged[key] = self.option_map[key].check(value)

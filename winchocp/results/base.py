@@ -31,8 +31,28 @@ def jsonable(value: Any) -> Any:
     return value
 
 
+def freeze_arrays(result: Any) -> None:
+    """Make the numpy arrays of a result dataclass read-only, those inside its dict and tuple
+    fields too: frozen means the numbers as well, not only the attributes (``res.M[:] = 0``
+    used to change what ``torque_schedule()`` returned)."""
+    def walk(value: Any) -> None:
+        if isinstance(value, np.ndarray):
+            value.flags.writeable = False
+        elif isinstance(value, dict):
+            for v in value.values():
+                walk(v)
+        elif isinstance(value, (list, tuple)):
+            for v in value:
+                walk(v)
+    for f in dataclasses.fields(result):
+        walk(getattr(result, f.name))
+
+
 class ResultMixin:
-    """``to_dict`` / ``to_json`` for frozen result dataclasses."""
+    """``to_dict`` / ``to_json`` for frozen result dataclasses, whose arrays are read-only."""
+
+    def __post_init__(self) -> None:
+        freeze_arrays(self)
 
     def to_dict(self) -> dict:
         return {f.name: jsonable(getattr(self, f.name)) for f in dataclasses.fields(self)}

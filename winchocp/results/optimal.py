@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from .base import jsonable
+from .base import freeze_arrays, jsonable
 
 #: The keys of :meth:`OptimalResult.to_dict` (the CLI's JSON), in order.
 JSON_FIELDS = ("case", "objective", "status", "T", "objective_value", "iterations", "solve_s",
@@ -119,6 +119,9 @@ class OptimalResult:
     history: tuple = ()
     message: str = ""
     _sampler: Any = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        freeze_arrays(self)
 
     # -- evaluation -------------------------------------------------------------------------
     def sample(self, name: str, t) -> np.ndarray | float:
