@@ -420,9 +420,9 @@ def test_errors_pickle():
     (lambda: winchocp.optimize("ex1", params="Mmax=80"), "params"),
     (lambda: winchocp.optimize("ex1", bounds="v_max"), "bounds"),
     (lambda: winchocp.optimize("ex1", params={"Mmax": 1e300}), "Mmax"),   # OverflowError before
-    (lambda: winchocp.optimize("ex1", intervals=5000), "intervals"),   # above max_intervals
+    (lambda: winchocp.optimize("ex1", intervals=10**5), "intervals"),   # 10**6 ran out of memory
     (lambda: winchocp.optimize("ex1", refine="no"), "refine"),
-    (lambda: winchocp.optimize("ex1", verify_result=1), "verify_result"),
+    (lambda: winchocp.optimize("ex1", verify_result="yes"), "verify_result"),
     (lambda: get_model("ex3").dae("bending"), "options"),
     (lambda: simulate("ex1", {"M": 1e250}, raise_on_failure="false"), "raise_on_failure"),
     (lambda: winchocp.threshold("ex3", verify="false"), "verify"),
@@ -481,3 +481,54 @@ def test_optimize_twice_gives_the_same_answer():
 def test_objective_and_control_names_in_any_letter_case():
     res = winchocp.optimize("ex1", "TIME", intervals=20, refine=False, verify_result=False, control="Constant")
     assert res.objective == "time"
+
+
+@pytest.mark.parametrize("value", [np.array(50.0), np.float32(50.0), np.int64(50)])
+def test_real_numbers_of_other_types_are_numbers(value):
+    """What float() takes, strings and bools aside (a review: 0-d arrays, fractions and
+    CasADi DMs were refused by a first, stricter version)."""
+    import fractions
+
+    import casadi
+
+    for v in (value, fractions.Fraction(50), casadi.DM(50)):
+        assert get_model("ex1").resolve({"M": v})[0]["M"] == 50.0
+    tr = simulate("ex1", {"M": value}, method="cvodes", t_end=np.array(2.0), rtol=np.array(1e-10))
+    assert tr.t_final == 2.0
+
+
+def test_a_huge_integer_is_refused_by_name_not_with_overflow_error():
+    with pytest.raises(ParameterError, match=r"M: 1000.*\.\.\. is not a number"):
+        simulate("ex1", {"M": 10**400})
+    with pytest.raises(ParameterError, match="t_end"):
+        simulate("ex1", t_end=10**400)
+
+
+def test_flags_take_bools_and_0_or_1_only():
+    assert simulate("ex1", t_end=1, raise_on_failure=0).status == "t_end"
+    for bad in (None, "false", [True], 2):
+        with pytest.raises(ParameterError, match="raise_on_failure"):
+            simulate("ex1", t_end=1, raise_on_failure=bad)
+
+
+def test_results_stay_read_only_through_pickle_and_deepcopy():
+    import copy
+    import pickle
+
+    tr = simulate("ex1", method="cvodes", t_end=1)
+    for other in (pickle.loads(pickle.dumps(tr)), copy.deepcopy(tr)):
+        assert not other.x.flags.writeable and np.array_equal(other.x, tr.x)
+
+
+def test_first_mesh_may_exceed_the_refinement_cap_but_not_the_absolute_one():
+    res = winchocp.optimize("ex1", intervals=40, max_intervals=20, refine=False, verify_result=False)
+    assert res.mesh.intervals == 40
+    with pytest.raises(ParameterError, match="intervals"):
+        winchocp.optimize("ex1", intervals=10**6)
+
+
+def test_sample_refuses_strings_as_times():
+    res = winchocp.optimize("ex1", intervals=20, refine=False, verify_result=False)
+    with pytest.raises(ParameterError) as info:
+        res.sample("x", "1.0")
+    assert info.value.name == "t"

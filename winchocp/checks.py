@@ -1,9 +1,10 @@
 """Checks of user arguments shared by the public functions.
 
 Each returns the value in its canonical type (float, int, bool, dict) or raises
-:class:`~winchocp.errors.ParameterError` naming the argument and what is allowed.  numpy
-scalars count as what they hold; ``bool`` is not a number and a string is neither a number
-nor a flag (``float("5")`` and ``bool("false")`` would pass silently).
+:class:`~winchocp.errors.ParameterError` naming the argument and what is allowed.  A number
+is anything ``float()`` takes except strings and bools (numpy scalars and 0-d arrays,
+fractions, decimals, a 1 x 1 CasADi DM); a string is neither a number nor a flag
+(``float("5")`` and ``bool("false")`` would pass silently).
 """
 from __future__ import annotations
 
@@ -14,12 +15,28 @@ import numpy as np
 
 from .errors import ParameterError
 
-NUMBER_TYPES = (int, float, np.integer, np.floating)
+_NOT_NUMBERS = (str, bytes, bool, np.bool_, np.str_, np.bytes_)
+
+
+def as_float(value: Any) -> float | None:
+    """``value`` as a float if it is a real number (see the module doc), else None."""
+    if isinstance(value, _NOT_NUMBERS) or (isinstance(value, np.ndarray) and (value.ndim or value.dtype.kind in "USb")):
+        return None
+    try:
+        return float(value)
+    except (TypeError, ValueError, OverflowError):  # OverflowError: an int beyond 1e308
+        return None
+
+
+def shown(value: Any) -> str:
+    """``repr(value)``, cut to a readable length (10**400 has 401 digits)."""
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def is_number(value: Any) -> bool:
-    """A real number (numpy scalars included), not a bool."""
-    return isinstance(value, NUMBER_TYPES) and not isinstance(value, (bool, np.bool_))
+    """A real number that ``float()`` takes, not a string or a bool."""
+    return as_float(value) is not None
 
 
 def number(name: str, value: Any, low: float = -math.inf, high: float = math.inf, *,
@@ -31,13 +48,13 @@ def number(name: str, value: Any, low: float = -math.inf, high: float = math.inf
         lo = "(" if low_open else "["
         hi = ")" if high_open else "]"
         allowed = f"a finite number in {lo}{low:g}, {high:g}{hi}"
-    if not is_number(value):
-        raise ParameterError(name, f"{value!r} is not a number", allowed)
-    x = float(value)
+    x = as_float(value)
+    if x is None:
+        raise ParameterError(name, f"{shown(value)} is not a number", allowed)
     if below is not None and 0 < x < low:
-        raise ParameterError(name, f"{value!r} {below}", allowed)
+        raise ParameterError(name, f"{shown(value)} {below}", allowed)
     if not (math.isfinite(x) and (low < x if low_open else low <= x) and (x < high if high_open else x <= high)):
-        raise ParameterError(name, f"{value!r} is out of range", allowed)
+        raise ParameterError(name, f"{shown(value)} is out of range", allowed)
     return x
 
 
@@ -46,16 +63,18 @@ def integer(name: str, value: Any, low: int, high: int | None = None, allowed: s
     if allowed is None:
         allowed = f"an integer >= {low}" if high is None else f"an integer in [{low}, {high}]"
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise ParameterError(name, f"{value!r} is not an integer", allowed)
+        raise ParameterError(name, f"{shown(value)} is not an integer", allowed)
     if value < low or (high is not None and value > high):
-        raise ParameterError(name, f"{value!r} is out of range", allowed)
+        raise ParameterError(name, f"{shown(value)} is out of range", allowed)
     return int(value)
 
 
 def flag(name: str, value: Any) -> bool:
-    """True or False (numpy bools included; a string such as "false" is refused)."""
-    if not isinstance(value, (bool, np.bool_)):
-        raise ParameterError(name, f"{value!r} is not a flag", "True or False")
+    """True or False (numpy bools and the integers 0 and 1 included; a string such as
+    "false", None or a list is refused)."""
+    ok = isinstance(value, (bool, np.bool_)) or (isinstance(value, (int, np.integer)) and value in (0, 1))
+    if not ok:
+        raise ParameterError(name, f"{shown(value)} is not a flag", "True or False")
     return bool(value)
 
 

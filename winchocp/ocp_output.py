@@ -110,6 +110,8 @@ class _Sampler:
         (and of S) -- an interval boundary or an arc junction -- the right limit, as on the
         grid; at T the left one."""
         shape = np.shape(t)
+        if np.asarray(t).dtype.kind not in "iuf":  # "1.0" would be taken as a time
+            raise ParameterError("t", f"{t!r} is not a time or an array of times", "numbers in [0, T] s")
         out = self._sample(name, np.asarray(t, float).ravel())
         return float(out[0]) if shape == () else out.reshape(shape)
 

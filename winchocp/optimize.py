@@ -88,6 +88,8 @@ STATE_TOL = 1e-7
 PATH_TOL = 1e-7
 MAX_REFINEMENTS = 5
 MAX_INTERVALS = 1600
+#: largest first mesh accepted (an NLP of ~3e5 unknowns; 800 intervals take ~0.6 s)
+MAX_FIRST_INTERVALS = 25_000
 #: A predicted mesh aims at this fraction of the objective tolerance.
 SAFETY = 0.5
 #: From this many first-mesh intervals on, a uniform solve on SEQUENCE_INTERVALS starts it.
@@ -244,8 +246,8 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     t_start = time.perf_counter()
     max_refinements = checks.integer("max_refinements", max_refinements, 0)
     max_intervals = checks.integer("max_intervals", max_intervals, 2)
-    # the first mesh within the refinement's own cap (10**6 intervals ran the machine out of memory)
-    intervals = checks.integer("intervals", intervals, 2, max(max_intervals, 2))
+    # 10**6 intervals ran the machine out of memory
+    intervals = checks.integer("intervals", intervals, 2, MAX_FIRST_INTERVALS)
     degree = checks.integer("degree", degree, 1, 9)
     for name, value in (("tol", tol), ("state_tol", state_tol), ("path_tol", path_tol)):
         if value is not None or name != "tol":

@@ -96,7 +96,9 @@ class _Run:
 def _torque_schedule(torque) -> tuple[np.ndarray, np.ndarray]:
     try:
         raw = [np.asarray(torque[0]), np.asarray(torque[1])]
-        if not all(a.dtype.kind in "iuf" for a in raw):  # strings ("50") and bools are no torques
+        # strings ("50") and bools are no torques (astype would convert them)
+        if not all(a.dtype.kind in "iuf" or (a.dtype.kind == "O" and all(map(checks.is_number, a.ravel())))
+                   for a in raw):
             raise TypeError
         breaks, values = (a.astype(float) for a in raw)
     except (TypeError, ValueError, IndexError, KeyError):

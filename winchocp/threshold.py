@@ -85,7 +85,8 @@ def threshold(case, params: Mapping[str, Any] | None = None, options: Mapping[st
     range is [ms(x0) g r(x0), ``max_torque``] (default 100 times the static maximum of the
     gravity torque).  ``verify`` simulates at M*(1 -+ 1e-6) (:func:`winchocp.simulate`).
     ``grid``: output points of the survey runs that seed Newton (at least 50).
-    ``start``, a previous result of the same case, warm-starts Newton (continuation).
+    ``start``, a previous result of the same case (one of another case is refused),
+    warm-starts Newton (continuation).  ``options`` holds option names only.
 
     Raises :class:`ParameterError` for bad input and :class:`InfeasibleError` when no
     threshold is in reach (beyond the search range, or the rope goes slack first).

@@ -4,7 +4,6 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ..errors import ParameterError
 from . import add_set_argument, emit_json, out_folder, parse_sets
 
 
@@ -45,10 +44,6 @@ def run_optimize(args) -> int:
     from ..optimize import optimize
     from ..plotting_optimal import plot_optimal
 
-    if args.intervals < 2:
-        raise ParameterError("--intervals", f"{args.intervals} is too few", "an integer >= 2")
-    if not 1 <= args.degree <= 9:
-        raise ParameterError("--degree", f"{args.degree} is not a collocation degree", "1 .. 9")
     res = optimize(args.case, args.objective, params=parse_sets(args.sets),
                    intervals=args.intervals, degree=args.degree, control=args.control)
     stem = f"optimal_{res.case}_{res.objective}"

@@ -20,7 +20,7 @@ from typing import Any, Callable, Mapping
 import casadi as ca
 import numpy as np
 
-from ..checks import is_number, mapping
+from ..checks import as_float, mapping, shown
 from ..errors import ParameterError, unknown_name
 from ..fastcall import buffered
 
@@ -61,9 +61,9 @@ class Parameter:
     def check(self, value: Any) -> float:
         """Return ``value`` as a float, or raise :class:`ParameterError` (a string is not a
         number: ``"5"`` is refused, as ``True`` is)."""
-        if not is_number(value):
-            raise ParameterError(self.name, f"{value!r} is not a number", self.allowed)
-        value = float(value)
+        value, given = as_float(value), value
+        if value is None:
+            raise ParameterError(self.name, f"{shown(given)} is not a number", self.allowed)
         bad = not math.isfinite(value)
         bad |= value < self.low or (self.low_open and value == self.low)
         bad |= value > self.high or (self.high_open and value == self.high)
@@ -229,13 +229,11 @@ class Model:
         from the known ones, ``hidden`` left out (names the caller does not accept, e.g. M in
         the optimal-control problem, where the torque is the control).
         """
-        if params is not None and not isinstance(params, Mapping):
-            raise ParameterError("params", f"{type(params).__name__} {params!r} is not a mapping",
-                                 "a mapping of parameter and option names to values, e.g. {'M': 50}")
+        params = mapping("params", params)
         values = {p.name: p.default for p in self.parameters}
         options = {o.name: o.default for o in self.options}
         extra = dict(extra or {})
-        for key, value in (params or {}).items():
+        for key, value in params.items():
             if key in self.parameter_map:
                 values[key] = self.parameter_map[key].check(value)
             elif key in self.option_map:

@@ -34,7 +34,8 @@ def jsonable(value: Any) -> Any:
 def freeze_arrays(result: Any) -> None:
     """Make the numpy arrays of a result dataclass read-only, those inside its dict and tuple
     fields too: frozen means the numbers as well, not only the attributes (``res.M[:] = 0``
-    used to change what ``torque_schedule()`` returned)."""
+    used to change what ``torque_schedule()`` returned).  In place: an array handed to
+    ``dataclasses.replace`` becomes read-only itself."""
     def walk(value: Any) -> None:
         if isinstance(value, np.ndarray):
             value.flags.writeable = False
@@ -52,6 +53,10 @@ class ResultMixin:
     """``to_dict`` / ``to_json`` for frozen result dataclasses, whose arrays are read-only."""
 
     def __post_init__(self) -> None:
+        freeze_arrays(self)
+
+    def __setstate__(self, state: dict) -> None:  # pickle, copy.deepcopy: read-only again
+        self.__dict__.update(state)
         freeze_arrays(self)
 
     def to_dict(self) -> dict:

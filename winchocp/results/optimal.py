@@ -123,6 +123,10 @@ class OptimalResult:
     def __post_init__(self) -> None:
         freeze_arrays(self)
 
+    def __setstate__(self, state: dict) -> None:  # pickle, copy.deepcopy: read-only again
+        self.__dict__.update(state)
+        freeze_arrays(self)
+
     # -- evaluation -------------------------------------------------------------------------
     def sample(self, name: str, t) -> np.ndarray | float:
         """Model output ``name`` (``x``, ``v``, ``M``, ``S`` or any DAE output) at times ``t``
