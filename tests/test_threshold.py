@@ -192,6 +192,15 @@ def test_ex3_extreme_geometry(params):
     assert res.threshold == pytest.approx(ex3_reference_threshold(params), rel=1e-9)
 
 
+@pytest.mark.parametrize("params", [{"alpha": 50.0}, {"r0": 1e-4}, {"g": 1e-6}])
+def test_ex4_default_search_range_follows_the_growing_radius(params):
+    """The default range was 100 x the gravity torque at t = 0: [19.6, 1962] N m for
+    alpha = 50, whose threshold is 2765 N m ('no threshold in reach'; an audit)."""
+    res = threshold("ex4", params)
+    assert res.status == "verified"
+    assert res.threshold == pytest.approx(ex4_closed_form(**params), rel=1e-9)
+
+
 def test_ex4_slow_gravity_is_verified_on_its_own_time_scale():
     """g = 1e-6: the threshold runs take ~1e5 s; the verification used 5 spans x 100 = 1e4 s
     and both runs ended at t_end (verification_failed; an audit)."""

@@ -83,7 +83,8 @@ def threshold(case, params: Mapping[str, Any] | None = None, options: Mapping[st
     is from rest (``v0 = 0``) at ``x0`` (default 0).  ``rtol``/``atol`` are the CVODES
     tolerances; ``htol`` the relative horizon error allowed in the time domain.  The search
     range is [ms(x0) g r(x0), ``max_torque``] (default 100 times the static maximum of the
-    gravity torque).  ``verify`` simulates at M*(1 -+ 1e-6) (:func:`winchocp.simulate`).
+    gravity torque; in the time domain, of the gravity torque at x0 after the first Newton
+    horizon if that is larger).  ``verify`` simulates at M*(1 -+ 1e-6) (:func:`winchocp.simulate`).
     ``grid``: output points of the survey runs that seed Newton (at least 50).
     ``start``, a previous result of the same case (one of another case is refused),
     warm-starts Newton (continuation).  ``options`` holds option names only.
@@ -106,7 +107,7 @@ def threshold(case, params: Mapping[str, Any] | None = None, options: Mapping[st
     K = kernel(model, opts, float(rtol), float(atol), int(grid))
     job = _Solve(K, values, math.inf, float(htol))
     tmax = job.static_max()
-    job.max_torque = float(max_torque) if max_torque is not None else 100.0 * tmax
+    job.max_torque = float(max_torque) if max_torque is not None else 100.0 * job.torque_scale(tmax)
     if start is not None and not isinstance(start, ThresholdResult):
         raise ParameterError("start", f"{type(start).__name__} is not a ThresholdResult", "a ThresholdResult")
     if start is not None and start.case != model.name:

@@ -39,6 +39,8 @@ class _Kernel:
         tg = ca.substitute(dae.outputs["ms"] * p[self.names.index("g")] * dae.outputs["r"],
                            ca.vertcat(t, vs), ca.vertcat(0.0, 0.0))
         self.gravity_torque = ca.Function("tg", [xs, p], [tg])  # N m, at rest at t = 0
+        tg_t = ca.substitute(dae.outputs["ms"] * p[self.names.index("g")] * dae.outputs["r"], vs, 0.0)
+        self.gravity_torque_at = ca.Function("tg_t", [t, xs, p], [tg_t])  # N m, at rest at time t
         taut = ca.substitute(dae.outputs["taut"], dae.S, dae.S_explicit)
         self.taut = ca.Function("taut", [t, vs, xs, p], [taut])
         self._maps = {}

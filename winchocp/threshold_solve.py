@@ -271,8 +271,7 @@ class _Solve:
         the root is below htol M* and lambda T >= 20 also for the sensitivities.
         """
         Ms, _ = self.static(0)
-        lam = max(np.linalg.eigvals(np.array(self.K.linear(0.0, [self.x0, 0.0], self.p(Ms)))).real)
-        T = 23.0 / lam if lam > 0 else 2.0 * self.K.model.t_end
+        T = self.first_horizon(Ms)
         if start is not None and start.method == "time-domain":  # continuation
             Ts, M = start.horizon, start.threshold + self.predict(start)
         else:
@@ -347,6 +346,22 @@ class _Solve:
             j = int(np.argmin(taut))
             raise InfeasibleError("M", f"the rope goes slack (S < 0) at x = {x[j]:.6g} m on the threshold "
                                   f"trajectory (M = {M:.10g} N m): the rigid-rope model is invalid there")
+
+    def first_horizon(self, Ms) -> float:
+        """23 / lambda (s), lambda the growth rate of the unstable mode at rest at x0 under the
+        static torque: exp(-lambda T) ~ 1e-10 (time domain)."""
+        lam = max(np.linalg.eigvals(np.array(self.K.linear(0.0, [self.x0, 0.0], self.p(Ms)))).real)
+        return 23.0 / lam if lam > 0 else 2.0 * self.K.model.t_end
+
+    def torque_scale(self, static_max: float) -> float:
+        """A torque of the threshold's order, to size the default search range: the static
+        maximum of the gravity torque at t = 0 and, where the model depends on time (case 4:
+        the radius grows), the gravity torque at x0 at the end of the first horizon.  (At
+        t = 0 alone, case 4 with alpha = 50 had the range [19.6, 1962] N m for M* = 2765.)"""
+        if self.K.kind != "time":
+            return static_max
+        t = self.first_horizon(self.static(0)[0])
+        return max(static_max, float(self.K.gravity_torque_at(t, self.x0, self.p(0.0))))
 
     def static_max(self):
         """max over x in [x0, l] of the gravity torque ms g r at rest (t = 0), N m."""
