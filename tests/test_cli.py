@@ -531,3 +531,11 @@ def test_optimize_unknown_name_does_not_offer_M(capsys):
     allowed = err.split("allowed:")[1]
     assert rc == 2 and "did you mean 'Mmax'" in err
     assert "M" not in [n.strip(" ,)\n") for n in allowed.split()]
+
+
+def test_simulate_help_states_the_tolerance_ranges(capsys):
+    from winchocp.simulate import ATOL_MIN, RTOL_MIN
+
+    rc, out, _ = run(capsys, "simulate", "--help")
+    text = " ".join(out.split())
+    assert rc == 0 and f"{RTOL_MIN:g} <= R < 1" in text and f"{ATOL_MIN:g} <= A < 1" in text

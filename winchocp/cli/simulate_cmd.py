@@ -16,10 +16,12 @@ def register(sub) -> None:
     add_set_argument(p)
     p.add_argument("--method", default="idas", help="idas (DAE, default) or cvodes (ODE form)")
     p.add_argument("--t-end", type=float, default=None, help="end time in s (default: per case)")
-    p.add_argument("--rtol", type=float, default=1e-10, help="relative tolerance (default 1e-10)")
-    p.add_argument("--atol", type=float, default=1e-12, help="absolute tolerance (default 1e-12)")
+    p.add_argument("--rtol", type=float, default=1e-10, help="relative tolerance, 1e-14 <= R < 1 (default 1e-10)")
+    p.add_argument("--atol", type=float, default=1e-12,
+                   help="absolute tolerance on x (m) and v (m/s), 1e-30 <= A < 1 (default 1e-12)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument("--out", type=out_folder, default=None, help="write trajectory CSV + JSON into DIR")
+    p.add_argument("--out", type=out_folder, default=None,
+                   help="write the trajectory CSV (columns: see the README) and the JSON into DIR")
     p.add_argument("--plot", action="store_true", help="write PNG plots (into --out, else .)")
     p.set_defaults(func=run_simulate)
 
