@@ -342,7 +342,7 @@ def test_cli_bad_input_exit_2(argv, capsys):
 def test_sweep_downwards_into_the_static_range_stays_cheap():
     """Continuation from an x-domain neighbour into a static point (ex3, gr 0.05 -> 0.015):
     Newton is given a few steps before the survey takes over (it took 30 integrations)."""
-    from winchocp.cli.threshold_cmd import sweep
+    from winchocp import sweep
 
     rows = sweep("ex3", "gr", np.linspace(0.05, 0.015, 4))
     assert rows[-1]["method"] == "static" and rows[-1]["threshold"] == pytest.approx(20 * 9.81 * 0.25, rel=1e-12)
@@ -410,3 +410,19 @@ def test_ex3_random_is_bracketed_by_simulation(gr, m, r0, inertia, bending):
     res = threshold("ex3", dict(gr=gr, m=m, r0=r0, inertia=inertia, bending=bending))
     assert res.status == "verified", res.message
     assert res.threshold >= res.static_torque * (1 - 1e-12)
+
+
+def test_sweep_is_part_of_the_python_api():
+    """The continuation lived in the CLI module; it is winchocp.sweep now (an audit)."""
+    import winchocp
+
+    rows = winchocp.sweep("ex3", "gr", [0.03, 0.035], {"bending": False})
+    for row in rows:
+        alone = threshold("ex3", {"gr": row["gr"], "bending": False}, verify=False)
+        assert row["threshold"] == pytest.approx(alone.threshold, rel=1e-11)
+        assert row["dM/dgr"] == pytest.approx(alone.sensitivities["gr"], rel=1e-6)
+    for args, name in ((("ex3", "bending", [0, 1]), "param"), (("ex3", "M", [1, 2]), "param"),
+                       (("ex3", "gr", [0.02], {"gr": 0.03}), "params"), (("ex3", "grr", [0.02]), "grr")):
+        with pytest.raises(ParameterError) as info:
+            winchocp.sweep(*args)
+        assert info.value.name == name

@@ -11,7 +11,7 @@ from .errors import InfeasibleError, IntegrationError, ParameterError
 from .models import MODELS, get_model
 from .results import EventRecord, Trajectory
 from .simulate import simulate, simulate_many
-from .threshold import threshold
+from .threshold import sweep, threshold
 from .optimize import optimize
 from .results.threshold import ThresholdResult
 from .results.optimal import OptimalResult
@@ -20,4 +20,4 @@ __version__ = "0.1.0"
 
 __all__ = ["EventRecord", "InfeasibleError", "IntegrationError", "MODELS", "OptimalResult",
            "ParameterError", "ThresholdResult", "Trajectory", "get_model", "optimize", "simulate",
-           "simulate_many", "threshold"]
+           "simulate_many", "sweep", "threshold"]

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -146,6 +146,53 @@ def threshold(case, params: Mapping[str, Any] | None = None, options: Mapping[st
         residual=float(out["residual"]), error_estimate=float(out["err"]), touching_sensitivities=dx,
         history=np.array(job.history), horizon=out.get("T"), elapsed=elapsed, rtol=float(rtol),
         atol=float(atol))
+
+
+def sweep(case, param: str, values, params: Mapping[str, Any] | None = None, *,
+          progress: Callable | None = None, max_torque: float | None = None) -> list[dict]:
+    """Thresholds along ``values`` of the physical parameter ``param`` (continuation: each
+    solve starts from the last); one row (a dict) per value: the value, ``threshold``,
+    ``static_max``, ``static_torque``, ``method``, ``touching_x``, ``iterations``,
+    ``integrations``, ``error`` and ``dM/dp`` for every parameter p.  ``params``: the other
+    parameters and options.  ``progress(i, n, row)`` is called after each value.
+
+    A value without a threshold in reach gives a row with ``threshold`` NaN and the reason
+    in ``error``; the next solve then starts cold.  Bad input (for any of the values) raises
+    before the first solve.
+    """
+    model = get_model(case)
+    params = checks.mapping("params", params, "{'gr': 0.02}")
+    sweepable = [n for n in model.parameter_map if n not in ("M", "v0")]
+    if param in model.option_map:
+        raise ParameterError("param", f"{param!r} is an option, not a numeric parameter", ", ".join(sweepable))
+    if param in ("M", "v0"):
+        why = "the unknown of the threshold" if param == "M" else "the threshold starts from rest"
+        raise ParameterError("param", f"{param} cannot be swept ({why})", ", ".join(sweepable))
+    if param not in model.parameter_map:
+        raise unknown_name(f"sweep parameter of case {model.name}", param, sweepable)
+    if param in params:
+        raise ParameterError("params", f"{param} is the swept parameter; it cannot also be set",
+                             f"the values of {param} to sweep")
+    for v in values:  # all bad input is reported before the first solve
+        threshold_inputs(model, {**params, param: v})
+    rows, last = [], None
+    for i, v in enumerate(values):
+        row = {param: float(v)}
+        try:
+            res = threshold(model, {**params, param: v}, verify=False, start=last, max_torque=max_torque)
+            last = res
+            row.update(threshold=res.threshold, static_max=res.static_max,
+                       static_torque=res.static_torque, method=res.method,
+                       touching_x=res.touching["x"], iterations=res.iterations,
+                       integrations=res.integrations, error="")
+            row.update({f"dM/d{k}": s for k, s in res.sensitivities.items()})
+        except InfeasibleError as err:
+            last = None
+            row.update(threshold=math.nan, error=" ".join(str(err).split()))
+        rows.append(row)
+        if progress:
+            progress(i + 1, len(values), row)
+    return rows
 
 
 def _passage_time(out: dict) -> float:

@@ -56,54 +56,6 @@ def run_threshold(args) -> int:
     return 0 if res.status == "verified" else 1
 
 
-def sweep(case, param: str, values, sets: dict | None = None, progress=None,
-          max_torque: float | None = None) -> list[dict]:
-    """Thresholds along ``values`` of ``param`` (continuation); one row per value.
-
-    A value without a threshold in reach gives a row with ``threshold`` NaN and the reason
-    in ``error``; the next solve then starts cold.
-    """
-    from ..models import get_model
-    from ..threshold import threshold, threshold_inputs
-
-    model = get_model(case)
-    sets = dict(sets or {})
-    if param in model.option_map:
-        raise ParameterError("--param", f"{param!r} is an option, not a numeric parameter",
-                             ", ".join(n for n in model.parameter_map if n not in ("M", "v0")))
-    if param in ("M", "v0"):
-        raise ParameterError("--param", f"{param} cannot be swept ({'the unknown of the threshold' if param == 'M' else 'the threshold starts from rest'})",
-                             ", ".join(n for n in model.parameter_map if n not in ("M", "v0")))
-    if param not in model.parameter_map:
-        from ..errors import unknown_name
-
-        raise unknown_name(f"sweep parameter of case {model.name}", param,
-                           [n for n in model.parameter_map if n not in ("M", "v0")])
-    if param in sets:
-        raise ParameterError("--set", f"{param} is the swept parameter (--param); it cannot also be set",
-                             f"--from/--to for {param}")
-    for v in values:  # all bad input is reported before the first solve
-        threshold_inputs(model, {**sets, param: v})
-    rows, last = [], None
-    for i, v in enumerate(values):
-        row = {param: float(v)}
-        try:
-            res = threshold(model, {**sets, param: v}, verify=False, start=last, max_torque=max_torque)
-            last = res
-            row.update(threshold=res.threshold, static_max=res.static_max,
-                       static_torque=res.static_torque, method=res.method,
-                       touching_x=res.touching["x"], iterations=res.iterations,
-                       integrations=res.integrations, error="")
-            row.update({f"dM/d{k}": s for k, s in res.sensitivities.items()})
-        except InfeasibleError as err:
-            last = None
-            row.update(threshold=math.nan, error=" ".join(str(err).split()))
-        rows.append(row)
-        if progress:
-            progress(i + 1, len(values), row)
-    return rows
-
-
 def _progress(i: int, n: int, row: dict, width: int = 30) -> None:
     done = int(width * i / n)
     (name, value), m = next(iter(row.items())), row.get("threshold", math.nan)
@@ -160,6 +112,7 @@ def run_sweep(args) -> int:
 
     from ..fileio import output_set, write_atomic
     from ..models import get_model
+    from ..threshold import sweep
 
     if not 1 <= args.num <= MAX_SWEEP:
         raise ParameterError("--num", f"{args.num} is not a number of sweep values", f"an integer in [1, {MAX_SWEEP}]")
