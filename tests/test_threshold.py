@@ -426,3 +426,32 @@ def test_sweep_is_part_of_the_python_api():
         with pytest.raises(ParameterError) as info:
             winchocp.sweep(*args)
         assert info.value.name == name
+
+
+def test_coarse_sweep_restarts_cold_when_the_continuation_guess_is_far_off():
+    """ex4, alpha 0 -> 25 -> 50: the guess from the neighbour ran the integration out of its
+    domain (CV_TOO_MUCH_WORK at M = 8597), and the whole sweep stopped (a review)."""
+    import winchocp
+
+    rows = winchocp.sweep("ex4", "alpha", [0.0, 25.0, 50.0])
+    assert [r["error"] for r in rows] == ["", "", ""]
+    for r in rows[1:]:
+        assert r["threshold"] == pytest.approx(ex4_closed_form(alpha=r["alpha"]), rel=1e-9)
+
+
+def test_sweep_reads_its_values_once_and_checks_its_arguments_first():
+    import winchocp
+
+    rows = winchocp.sweep("ex3", "gr", (g for g in [0.03, 0.035]))
+    assert [r["gr"] for r in rows] == [0.03, 0.035]
+    for kwargs, name in (({"values": 0.02}, "values"), ({"values": [0.02], "progress": 5}, "progress")):
+        with pytest.raises(ParameterError) as info:
+            winchocp.sweep("ex3", "gr", **kwargs)
+        assert info.value.name == name
+
+
+@pytest.mark.parametrize("argv, flag", [(["--param", "bending"], "--param"),
+                                        (["--param", "gr", "--set", "gr=0.03"], "--set")])
+def test_cli_sweep_errors_name_the_flag(argv, flag, capsys):
+    rc = main(["sweep", "ex3", *argv, "--from", "0.01", "--to", "0.02", "--num", "2"])
+    assert rc == 2 and capsys.readouterr().err.startswith(f"winchocp: error: {flag}:")

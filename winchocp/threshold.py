@@ -33,12 +33,12 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
 from . import checks
-from .errors import InfeasibleError, ParameterError, unknown_name
+from .errors import InfeasibleError, IntegrationError, ParameterError, unknown_name
 from .models import get_model
 from .results.threshold import ThresholdResult
 from .threshold_kernel import GRID, kernel
@@ -113,7 +113,15 @@ def threshold(case, params: Mapping[str, Any] | None = None, options: Mapping[st
     if start is not None and start.case != model.name:
         raise ParameterError("start", f"a result of case {start.case}, not of {model.name}",
                              f"a ThresholdResult of case {model.name}")
-    out = job.solve_x(start) if K.kind == "x" else job.solve_t(start)
+    solve = job.solve_x if K.kind == "x" else job.solve_t
+    try:
+        out = solve(start)
+    except IntegrationError:
+        if start is None:
+            raise
+        # a continuation guess too far off (a coarse sweep of case 4's alpha: M = 8597 for a
+        # threshold of 1554 ran the integration out of its domain): from the start, cold
+        out = solve(None)
     if out["M"] > job.max_torque:
         raise InfeasibleError("M", f"the threshold {out['M']:.6g} N m exceeds the search range "
                               f"(max_torque = {job.max_torque:g} N m)")
@@ -162,6 +170,12 @@ def sweep(case, param: str, values, params: Mapping[str, Any] | None = None, *,
     """
     model = get_model(case)
     params = checks.mapping("params", params, "{'gr': 0.02}")
+    if isinstance(values, (str, bytes, Mapping)) or not isinstance(values, Iterable):
+        raise ParameterError("values", f"{type(values).__name__} is not a sequence of values",
+                             "a list or array of numbers")
+    values = list(values)  # read once (it may be a generator)
+    if progress is not None and not callable(progress):
+        raise ParameterError("progress", f"{type(progress).__name__} is not callable", "progress(i, n, row)")
     sweepable = [n for n in model.parameter_map if n not in ("M", "v0")]
     if param in model.option_map:
         raise ParameterError("param", f"{param!r} is an option, not a numeric parameter", ", ".join(sweepable))
@@ -172,7 +186,7 @@ def sweep(case, param: str, values, params: Mapping[str, Any] | None = None, *,
         raise unknown_name(f"sweep parameter of case {model.name}", param, sweepable)
     if param in params:
         raise ParameterError("params", f"{param} is the swept parameter; it cannot also be set",
-                             f"the values of {param} to sweep")
+                             f"{param} only as the swept values")
     for v in values:  # all bad input is reported before the first solve
         threshold_inputs(model, {**params, param: v})
     rows, last = [], None
@@ -186,7 +200,7 @@ def sweep(case, param: str, values, params: Mapping[str, Any] | None = None, *,
                        touching_x=res.touching["x"], iterations=res.iterations,
                        integrations=res.integrations, error="")
             row.update({f"dM/d{k}": s for k, s in res.sensitivities.items()})
-        except InfeasibleError as err:
+        except (InfeasibleError, IntegrationError) as err:  # a row that says why; the sweep goes on
             last = None
             row.update(threshold=math.nan, error=" ".join(str(err).split()))
         rows.append(row)

@@ -42,7 +42,8 @@ MAX_SWEEP = 10_000
 def _add_max_torque(p) -> None:
     p.add_argument("--max-torque", type=float, default=None, metavar="M",
                    help="upper end of the search range, N m (default: 100 times the static "
-                   "maximum of the gravity torque)")
+                   "maximum of the gravity torque; for case 4 also of the gravity torque after "
+                   "the first Newton horizon)")
 
 
 def run_threshold(args) -> int:
@@ -121,8 +122,14 @@ def run_sweep(args) -> int:
             raise ParameterError(flag, f"{v!r} is not finite", "a finite number")
     model = get_model(args.case)
     values = np.linspace(args.start, args.stop, args.num)
-    rows = sweep(model, args.param, values, parse_sets(args.sets), progress=_progress,
-                 max_torque=args.max_torque)
+    try:
+        rows = sweep(model, args.param, values, parse_sets(args.sets), progress=_progress,
+                     max_torque=args.max_torque)
+    except ParameterError as err:  # name the flag to change, not the Python argument
+        flag = {"param": "--param", "params": "--set", "values": "--from/--to"}.get(err.name)
+        if flag is None:
+            raise
+        raise ParameterError(flag, err.message, err.allowed) from None
     if all(not math.isfinite(r["threshold"]) for r in rows):
         raise InfeasibleError("M", f"no threshold in reach for any {args.param}: {rows[0]['error']}")
     stem = args.out / f"threshold_sweep_{model.name}_{args.param}"
