@@ -539,3 +539,16 @@ def test_simulate_help_states_the_tolerance_ranges(capsys):
     rc, out, _ = run(capsys, "simulate", "--help")
     text = " ".join(out.split())
     assert rc == 0 and f"{RTOL_MIN:g} <= R < 1" in text and f"{ATOL_MIN:g} <= A < 1" in text
+
+
+def test_an_unexpected_exception_is_one_line_and_exit_1(capsys, monkeypatch):
+    import winchocp.cli.simulate_cmd as cmd
+
+    def broken(args):
+        raise ZeroDivisionError("a defect")
+    monkeypatch.setattr(cmd, "run_cases", broken)
+    rc, out, err = run(capsys, "cases")
+    assert rc == 1 and err.count("\n") == 1 and "internal error (ZeroDivisionError: a defect)" in err
+    monkeypatch.setenv("WINCHOCP_DEBUG", "1")
+    with pytest.raises(ZeroDivisionError):
+        main(["cases"])

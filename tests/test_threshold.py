@@ -455,3 +455,10 @@ def test_sweep_reads_its_values_once_and_checks_its_arguments_first():
 def test_cli_sweep_errors_name_the_flag(argv, flag, capsys):
     rc = main(["sweep", "ex3", *argv, "--from", "0.01", "--to", "0.02", "--num", "2"])
     assert rc == 2 and capsys.readouterr().err.startswith(f"winchocp: error: {flag}:")
+
+
+def test_overflowing_case_4_is_refused_without_a_traceback(capsys):
+    """alpha = 1e200: numpy's eigvals raised LinAlgError through the CLI (a review)."""
+    assert main(["threshold", "ex4", "--set", "alpha=1e200"]) == 2
+    err = capsys.readouterr().err
+    assert "overflow" in err and "Traceback" not in err

@@ -350,7 +350,11 @@ class _Solve:
     def first_horizon(self, Ms) -> float:
         """23 / lambda (s), lambda the growth rate of the unstable mode at rest at x0 under the
         static torque: exp(-lambda T) ~ 1e-10 (time domain)."""
-        lam = max(np.linalg.eigvals(np.array(self.K.linear(0.0, [self.x0, 0.0], self.p(Ms)))).real)
+        A = np.array(self.K.linear(0.0, [self.x0, 0.0], self.p(Ms)))
+        if not np.all(np.isfinite(A)):  # alpha = 1e200: numpy's eigvals raised LinAlgError
+            raise InfeasibleError("M", "the dynamics at the start overflow double precision for these "
+                                  "parameter values")
+        lam = max(np.linalg.eigvals(A).real)
         return 23.0 / lam if lam > 0 else 2.0 * self.K.model.t_end
 
     def torque_scale(self, static_max: float) -> float:

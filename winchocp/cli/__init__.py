@@ -3,7 +3,8 @@
 Each sub-command lives in a module of this package exposing ``register(subparsers)``.  Bad
 input (a :class:`~winchocp.errors.ParameterError` or :class:`~winchocp.errors.InfeasibleError`,
 or an argparse error) prints one line on stderr and exits with code 2; a numerical failure
-prints where and why and exits with code 1.  No traceback reaches the user.
+prints where and why and exits with code 1, as does any other exception (a defect: one line
+naming it; ``WINCHOCP_DEBUG=1`` re-raises it).  No traceback reaches the user.
 """
 from __future__ import annotations
 
@@ -124,6 +125,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("winchocp: interrupted", file=sys.stderr)
         return 130
+    except Exception as err:  # a defect of the package: one line for the user, exit 1
+        if os.environ.get("WINCHOCP_DEBUG"):
+            raise
+        print(f"winchocp: internal error ({type(err).__name__}: {_one_line(err)}); please report it "
+              "(WINCHOCP_DEBUG=1 shows the traceback)", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover
