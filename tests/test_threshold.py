@@ -10,7 +10,7 @@ import pytest
 from scipy.special import exp1
 
 from winchocp.cli import main
-from winchocp.errors import InfeasibleError, ParameterError
+from winchocp.errors import InfeasibleError, IntegrationError, ParameterError
 from winchocp.models import get_model
 from winchocp.simulate import simulate
 from winchocp.threshold import threshold
@@ -183,13 +183,17 @@ def test_ex3_touching_point_close_to_the_start(params):
     assert_sensitivities_match_fd("ex3", params, res)
 
 
-@pytest.mark.parametrize("params", [{"r0": 1e-4}, {"gr": 1e3}])
-def test_ex3_extreme_geometry(params):
-    """A drum radius of 0.1 mm, or a rope 1e3 m^2/m thick: the first survey interval takes
-    thousands of steps (CV_TOO_MUCH_WORK at 200 per interval; an audit)."""
-    res = threshold("ex3", params)
-    assert res.status == "verified"
-    assert res.threshold == pytest.approx(ex3_reference_threshold(params), rel=1e-9)
+@pytest.mark.parametrize("params", [{"r0": 1e-4}, {"gr": 1e3}, {"l": 1e6}, {"l": 1e30}])
+def test_ex3_extreme_geometry_fails_at_once_and_says_where(params):
+    """A drum radius of 0.1 mm, a rope 1e3 m^2/m thick or 1e6 m long: the first survey
+    interval would take thousands of steps.  A larger step budget solved the first two but
+    let the third run for minutes; the budget stays, and the failure is quick and says where."""
+    import time
+
+    t0 = time.perf_counter()
+    with pytest.raises(IntegrationError, match=r"integrator failed at M = .*CV_TOO_MUCH_WORK"):
+        threshold("ex3", params)
+    assert time.perf_counter() - t0 < 30
 
 
 @pytest.mark.parametrize("params", [{"alpha": 50.0}, {"r0": 1e-4}, {"g": 1e-6}])
@@ -462,3 +466,13 @@ def test_overflowing_case_4_is_refused_without_a_traceback(capsys):
     assert main(["threshold", "ex4", "--set", "alpha=1e200"]) == 2
     err = capsys.readouterr().err
     assert "overflow" in err and "Traceback" not in err
+
+
+def test_scalar_searches_end_where_doubles_cannot_resolve_the_tolerance():
+    """At x ~ 1e28 the spacing of doubles is ~2e12: a fixed xtol of 1e-10 m was never reached
+    and the golden-section search of static_max looped forever (case 3 with l = 1e30)."""
+    from winchocp.threshold_solve import _bisect, _golden_max
+
+    assert _golden_max(lambda x: -(x - 3e28) ** 2 / 1e56, 1e28, 5e28, 1e-10) == pytest.approx(0.0, abs=1e-12)
+    assert _bisect(lambda x: x - 3e28, 1e28, 5e28, 1e-14) == pytest.approx(3e28, rel=1e-14)
+

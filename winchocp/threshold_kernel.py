@@ -78,10 +78,13 @@ class _Kernel:
             for g, tout in grids.items():
                 if key == "full" and g == "grid":
                     continue
-                # max_num_steps is per output interval: ~25x the work of a run in the domain;
-                # a survey's first interval next to a tiny radius (case 3, r0 = 1e-4 m, where
-                # r' = gr / (2 pi r) is steep) needs thousands (it failed at 200; an audit)
-                o = {**opts, "max_num_steps": 50000 if g == "end" else 5000}
+                # max_num_steps is per output interval: ~25x the work of a run in the x-domain.
+                # Not more there: a survey's first interval next to a tiny radius (case 3 with
+                # r0 = 1e-4 m, where r' = gr / (2 pi r) is steep) would need thousands, but with
+                # 1000 a case-3 rope of 1e6 m ran for minutes instead of failing at once.  The
+                # time domain (case 4) needs thousands where the radius is tiny or grows fast
+                # (r0 = 1e-4 m, alpha = 50, g = 1e-6 failed at 200; an audit)
+                o = {**opts, "max_num_steps": 50000 if g == "end" else (200 if self.kind == "x" else 5000)}
                 self.integrators[key, g] = (ca.integrator(f"thr_{model.name}_{key}_{g}", "cvodes",
                                                           spec, 0.0, tout, o), seed, len(dy) + len(dp))
 

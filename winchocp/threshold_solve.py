@@ -9,6 +9,7 @@ import math
 import numpy as np
 
 from .errors import InfeasibleError, IntegrationError
+from .integrators import captured_stderr
 from .threshold_kernel import _Kernel
 
 #: how to widen the search range, added to the messages that reach its end
@@ -37,8 +38,9 @@ class _Solve:
         S0 = seed.reshape(ny, nd, order="F").copy()
         self.calls += 1
         try:
-            out = np.array(F(x0=np.concatenate([y0, S0.reshape(-1, order="F")]),
-                             p=np.concatenate([self.p(M, mode), [lo, hi]]))["xf"])
+            with captured_stderr():  # CasADi's warnings go into the error, not onto the terminal
+                out = np.array(F(x0=np.concatenate([y0, S0.reshape(-1, order="F")]),
+                                 p=np.concatenate([self.p(M, mode), [lo, hi]]))["xf"])
         except RuntimeError as err:
             raise IntegrationError(f"{self.K.model.name} threshold: integrator failed at M = {M:.12g} N m "
                                    f"on [{lo:g}, {hi:g}]: {str(err).splitlines()[-1]}", hi) from None
@@ -58,10 +60,14 @@ class _Solve:
         if not (math.isfinite(Ms) and math.isfinite(ap[self.K.iM])):  # m = 1e300: ms g r overflows
             raise InfeasibleError("M", f"the static torque at the start is {Ms:g} N m: these parameter "
                                   "values overflow double precision")
-        a1, ap = (np.array(v, dtype=float).ravel() for v in self.K.rest(self.x0, self.p(Ms, mode)))
-        if abs(a1[0]) > 1e-9 * (abs(a0[0]) + 1.0):
-            raise NotImplementedError(f"{self.K.model.name}: acceleration not affine in M")
-        return Ms, -ap[: self.K.np] / ap[self.K.iM]
+        a1, ap1 = (np.array(v, dtype=float).ravel() for v in self.K.rest(self.x0, self.p(Ms, mode)))
+        # a is affine in M in every case; a residual at M_s means that double precision cannot
+        # resolve it (case 4 with m = 1e30: da/dM = 1e-16 is round-off; it was raised as
+        # NotImplementedError)
+        if abs(a1[0]) > 1e-9 * (abs(a0[0]) + abs(ap[self.K.iM] * Ms) + 1.0):
+            raise InfeasibleError("M", "the torque that balances gravity at the start cannot be resolved "
+                                  "in double precision for these parameter values")
+        return Ms, -ap1[: self.K.np] / ap1[self.K.iM]  # dM_s/dp at M_s
 
     # -- x-domain -------------------------------------------------------------------------
     def pieces(self):
@@ -385,10 +391,16 @@ def _crossing_torques(M, w, wM) -> np.ndarray:
     return np.where(wM > 0, M - w / np.where(wM > 0, wM, 1.0), -np.inf)
 
 
+def _resolvable(a: float, b: float, xtol: float) -> bool:
+    """Is [a, b] still wider than ``xtol`` and than the spacing of doubles there?  (A fixed
+    xtol of 1e-10 m never came within reach at x ~ 1e28: case 3 with l = 1e30 looped.)"""
+    return b - a > max(xtol, 4 * np.finfo(float).eps * max(abs(a), abs(b)))
+
+
 def _bisect(f, a: float, b: float, xtol: float) -> float:
     """Root of f on [a, b] (a sign change) by bisection."""
     fa = f(a)
-    while b - a > xtol:
+    while _resolvable(a, b, xtol):
         c = 0.5 * (a + b)
         fc = f(c)
         if fc == 0:
@@ -405,7 +417,7 @@ def _golden_max(f, a: float, b: float, xtol: float) -> float:
     q = (math.sqrt(5) - 1) / 2
     c, d = b - q * (b - a), a + q * (b - a)
     fc, fd = f(c), f(d)
-    while b - a > xtol:
+    while _resolvable(a, b, xtol):
         if fc > fd:
             b, d, fd = d, c, fc
             c = b - q * (b - a)
