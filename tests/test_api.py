@@ -532,3 +532,14 @@ def test_sample_refuses_strings_as_times():
     with pytest.raises(ParameterError) as info:
         res.sample("x", "1.0")
     assert info.value.name == "t"
+
+
+@pytest.mark.parametrize("case, params", [("ex3", {"g": 1e30}), ("ex2", {"r": 1e300}), ("ex4", {"m": 1e30})])
+def test_optimize_at_values_beyond_double_precision_is_refused_by_name(case, params):
+    """A scan of every parameter at 1e-300 .. 1e300 found ZeroDivisionError here: da/dM
+    vanished in round-off (the holding torque M = -a / (da/dM))."""
+    from winchocp import InfeasibleError
+
+    with pytest.raises(InfeasibleError) as info:
+        winchocp.optimize(case, params=params, intervals=20, refine=False, verify_result=False)
+    assert info.value.name == "Mmax" and "double precision" in str(info.value)

@@ -125,6 +125,16 @@ def _torque_response(model, dae, values, mode: int, t: float, x: float, v: float
     return a0, a1 - a0
 
 
+def _holding_torque(model, dae, values, mode: int, x: float) -> float:
+    """The torque (N m) that holds the rope at rest at x (t = 0): a(M) = 0."""
+    a0, dadM = _torque_response(model, dae, values, mode, 0.0, x, 0.0)
+    hold = -a0 / dadM if dadM > 0 else math.nan
+    if not math.isfinite(hold):  # g = 1e30: da/dM = 1 N m changes nothing in double precision
+        raise InfeasibleError("Mmax", "the torque that holds the rope cannot be resolved in double "
+                              "precision for these parameter values")
+    return hold
+
+
 def _check_reachable(model, values, options, Mmax: float, target: float) -> None:
     """Raise :class:`InfeasibleError` if the full torque Mmax, held from the start, stalls
     below ``target``: no torque bounded by Mmax then reaches it.  The acceleration grows with
@@ -212,8 +222,7 @@ def _setup(case, objective, params, bounds) -> Problem:
         raise InfeasibleError("v_max", f"the initial speed |v0| = {abs(v0):g} m/s exceeds "
                               f"v_max = {v_max:g} m/s")
     mode0 = dae.initial_mode(values, x0, v0, lambda: target - x0)
-    a0, dadM = _torque_response(model, dae, values, mode0, 0.0, x0, 0.0)
-    M_hold = -a0 / dadM
+    M_hold = _holding_torque(model, dae, values, mode0, x0)
     if target > x0 and v0 <= 0.0 and Mmax <= M_hold * (1 + 1e-12):   # round-off of m g r
         extra_txt = {"ex1": " (m g r for case 1)", "ex2": " (m h g r / l for case 2)",
                      "ex3": " (ms g r(x0) for case 3)", "ex4": " (ms g r0 for case 4)"}
@@ -228,8 +237,7 @@ def _setup(case, objective, params, bounds) -> Problem:
         holds = []
         for xq in xs_:
             mode_q = dae.initial_mode(dict(values, x0=xq), xq, 0.0, lambda: -1.0)
-            a_q, dadM_q = _torque_response(model, dae, values, mode_q, 0.0, xq, 0.0)
-            holds.append(-a_q / dadM_q)
+            holds.append(_holding_torque(model, dae, values, mode_q, xq))
         k = int(np.argmin(holds))
         if Mmax <= holds[k] * (1 + 1e-12):
             raise InfeasibleError("Mmax", f"Mmax = {Mmax:g} N m does not exceed the torque that holds "
