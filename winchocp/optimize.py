@@ -216,7 +216,8 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     (m, default l), ``taut_margin`` (N/kg, default 0), ``v_max`` (m/s) and ``dM_max``
     (N m/s; both unbounded by default); the latter may also be given in ``bounds``.
     ``objective`` and ``control`` are not case-sensitive.  ``intervals`` (2 ..
-    ``max_intervals``), ``degree`` (1 .. 9): the first, uniform Radau IIA mesh.
+    :data:`MAX_FIRST_INTERVALS` = 25,000), ``degree`` (1 .. 9): the first, uniform Radau IIA
+    mesh (``max_intervals`` bounds the refined meshes only).
 
     ``control``: the torque on interior arcs, ``constant`` (piecewise constant per
     interval, the default) or ``linear`` (continuous piecewise linear); bang arcs carry the
@@ -225,12 +226,13 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     ``refine`` (default): detect the arc structure, re-solve with the switching times as
     unknowns and refine the arc meshes (doubled, or for ``effort`` with piecewise-constant
     torques to the size predicted by the error functional; interior arcs equidistributed
-    for the torque's variation) until the objective has converged to ``tol`` -- relative
+    for the torque's variation) until the objective has converged to ``tol`` -- a relative (dimensionless)
     error estimated from two meshes and the expected order (or the calibrated functional,
     see the module doc); default :data:`TOL` = 1e-7, or
     :data:`TOL_CONSTANT` = 1e-5 while an interior arc is piecewise constant (its objective
     converges at O(h^2)) -- and the IDAS re-simulation meets ``state_tol`` (m and m/s,
-    1e-7) and ``path_tol`` (1e-7), within ``max_refinements`` refinements and
+    1e-7) and ``path_tol`` (1e-7, in the units of ``max_path_violation``: N/kg for S/ms,
+    N m for |M|, m/s for |v|), within ``max_refinements`` refinements and
     ``max_intervals`` intervals.  With ``dM_max`` no structure is detected (the arcs stay
     free) and only the mesh is refined.  ``verify_result=False`` skips the re-simulation.
     A fixed ``T`` is first checked against the minimum time.

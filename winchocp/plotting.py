@@ -44,6 +44,18 @@ def _mark_events(ax, traj, skip: Sequence[str] = ("t_end",)):
                         va="top", ha="right", fontsize=7, color="0.35")
 
 
+def _changed_parameters(traj) -> str:
+    """The torque and every parameter that differs from the paper's data, for a title."""
+    from .models import get_model
+
+    defaults = get_model(traj.case).defaults()
+    M = traj.params.get("M")
+    parts = ["M = " + ("a schedule" if M is None else f"{M:g} N m")]
+    parts += [f"{k} = {v:g}" for k, v in traj.params.items()
+              if k != "M" and isinstance(v, float) and defaults.get(k) != v]
+    return ", ".join(parts)
+
+
 def plot_trajectory(traj, path) -> Path:
     """Four panels against t: x, v, S and omega, with the events marked."""
     plt = _pyplot()
@@ -57,7 +69,7 @@ def plot_trajectory(traj, path) -> Path:
         ax.set_xlabel(axis_label("t"))
     opts = ", ".join(f"{k}={v}" for k, v in traj.options.items())
     fig.suptitle(f"case {traj.case} ({traj.method}{', ' + opts if opts else ''}): {traj.status} "
-                 f"at t = {traj.t_final:.4g} s", fontsize=10)
+                 f"at t = {traj.t_final:.4g} s\n{_changed_parameters(traj)}", fontsize=10)
     fig.tight_layout()
     out = save_figure(fig, path)
     plt.close(fig)

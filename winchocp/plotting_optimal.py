@@ -8,9 +8,14 @@ import numpy as np
 from .fileio import save_figure
 
 #: shading of the arcs by kind
-ARC_COLORS = {"taut": "tab:red", "speed": "tab:green", "upper": "tab:blue", "lower": "tab:purple"}
-ARC_LABELS = {"taut": "S = 0 arc (S/ms = taut_margin)", "speed": "|v| = v_max arc",
-              "upper": "M = +bound", "lower": "M = -bound"}
+ARC_COLORS = {"taut": "tab:red", "speed": "tab:green", "upper": "tab:blue", "lower": "tab:olive"}
+ARC_ALPHA = {"taut": 0.12, "speed": 0.12, "upper": 0.08, "lower": 0.15}
+ARC_LABELS = {"speed": "|v| = v_max arc", "upper": "M = +bound", "lower": "M = -bound"}
+
+
+def _taut_label(margin: float) -> str:
+    """The boundary arc of the taut-rope constraint: S = 0 only for a zero margin."""
+    return "S = 0 arc (S/ms = 0)" if margin == 0 else f"taut arc (S/ms = taut_margin = {margin:g} N/kg)"
 
 
 def _pyplot():
@@ -57,29 +62,36 @@ def plot_optimal(result, path, samples: int = 600) -> Path:
     if result.params.get("v_max") is not None:
         axv.axhline(result.params["v_max"], color="0.5", ls="--", lw=0.8)
     axv.set_ylabel("v [m/s]")
-    axS.plot(tf, S, lw=1.4, label="S [N]")
+    margin = float(result.params.get("taut_margin") or 0.0)
+    lines = axS.plot(tf, S, lw=1.4, label="S [N]")
     axS.axhline(0.0, color="0.5", ls="--", lw=0.8)
     axS.set_ylabel("S, rope tension [N]")
     axT = axS.twinx()
-    axT.plot(tf, taut, lw=1.0, color="tab:orange", ls="-.", label="S/ms [N/kg]")
+    lines += axT.plot(tf, taut, lw=1.0, color="tab:orange", ls="-.", label="S/ms [N/kg]")
+    if margin != 0:
+        lines.append(axT.axhline(margin, color="tab:orange", ls=":", lw=0.8,
+                                 label=f"S/ms = taut_margin = {margin:g} N/kg"))
     axT.set_ylabel("S/ms [N/kg]", color="tab:orange")
+    axS.legend(lines, [ln.get_label() for ln in lines], loc="best", fontsize=7)
     seen = set()
     for kind, _mode, t0, t1, _n in result.arcs:
         if kind not in ARC_COLORS:
             continue
+        label = _taut_label(margin) if kind == "taut" else ARC_LABELS[kind]
         for ax in axes:
-            ax.axvspan(t0, t1, color=ARC_COLORS[kind], alpha=0.10 if kind == "taut" else 0.05,
-                       lw=0, label=ARC_LABELS[kind] if (ax is axM and kind not in seen) else None)
+            ax.axvspan(t0, t1, color=ARC_COLORS[kind], alpha=ARC_ALPHA[kind], lw=0,
+                       label=label if (ax is axM and kind not in seen) else None)
         seen.add(kind)
-    for ts in result.switching_times:
-        for ax in axes:
-            ax.axvline(ts, color="0.4", lw=0.7, ls=":")
-    for ts in getattr(result, "mode_switch_times", ()):
-        for ax in axes:
-            ax.axvline(ts, color="tab:brown", lw=0.7, ls="-.")
+    marks = [(result.switching_times, dict(color="0.4", lw=0.7, ls=":"), "switching time"),
+             (result.mode_switch_times, dict(color="tab:brown", lw=0.7, ls="-."),
+              "phase switch (x = l - h)")]
+    for times, style, label in marks:
+        for k, ts in enumerate(times):
+            for ax in axes:
+                ax.axvline(ts, label=label if (ax is axM and k == 0) else None, **style)
     for ax in axes:
         ax.grid(alpha=0.3)
-    if seen:
+    if axM.get_legend_handles_labels()[0]:
         axM.legend(loc="best", fontsize=7)
     axS.set_xlabel("t [s]")
     ver = result.verification

@@ -80,8 +80,9 @@ def threshold(case, params: Mapping[str, Any] | None = None, options: Mapping[st
 
     ``params`` and ``options`` map names to values (options may also be given in ``params``);
     missing ones take the paper's defaults.  ``M`` is the unknown and cannot be set; the start
-    is from rest (``v0 = 0``) at ``x0`` (default 0).  ``rtol``/``atol`` are the CVODES
-    tolerances; ``htol`` the relative horizon error allowed in the time domain.  The search
+    is from rest (``v0 = 0``) at ``x0`` (default 0).  ``rtol`` (relative) and ``atol``
+    (absolute, on the integrated states: x in m and v in m/s in the time domain, w = v^2 in
+    m^2/s^2 in the x-domain) are the CVODES tolerances; ``htol`` the relative horizon error allowed in the time domain.  The search
     range is [ms(x0) g r(x0), ``max_torque``] (default 100 times the static maximum of the
     gravity torque; in the time domain, of the gravity torque at x0 after the first Newton
     horizon if that is larger).  ``verify`` simulates at M*(1 -+ 1e-6) (:func:`winchocp.simulate`).
@@ -163,6 +164,8 @@ def sweep(case, param: str, values, params: Mapping[str, Any] | None = None, *,
     ``static_max``, ``static_torque``, ``method``, ``touching_x``, ``iterations``,
     ``integrations``, ``error`` and ``dM/dp`` for every parameter p.  ``params``: the other
     parameters and options.  ``progress(i, n, row)`` is called after each value.
+    ``max_torque`` (N m): the upper end of every solve's search range, as in
+    :func:`threshold` (default: per value, as there).
 
     A value without a threshold in reach gives a row with ``threshold`` NaN and the reason
     in ``error``; the next solve then starts cold.  Bad input (for any of the values) raises

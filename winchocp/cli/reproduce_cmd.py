@@ -12,7 +12,9 @@ from . import out_folder
 def register(sub) -> None:
     p = sub.add_parser("reproduce", help="regenerate the paper's figures from cases/*.toml",
                        description="Simulate every case file (one per figure), write one PNG "
-                       "per figure and a table of the key numbers (event times, final speeds).")
+                       "per figure, one optimal-hoist figure per case (time-optimal) and two tables "
+                       "of the key numbers: event times and final speeds of the simulations, and "
+                       "T, switching times and re-simulation errors of the optima.")
     p.add_argument("--out", type=out_folder, required=True, help="output folder for PNGs and tables")
     p.add_argument("--cases", type=Path, default=None, help="folder of case files (default: ./cases if there is one, else the case files installed with the package)")
     p.add_argument("--only", action="append", default=[], metavar="STEM",

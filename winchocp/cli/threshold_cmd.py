@@ -94,8 +94,8 @@ def plot_sweep(rows: list[dict], case: str, param: str, path: Path, unit: str = 
     xs = [r[param] for r in rows]
     fig, ax = plt.subplots(figsize=(7, 4.2))
     ax.plot(xs, [r.get("threshold", math.nan) for r in rows], "o-", ms=3, label="threshold torque M*")
-    ax.plot(xs, [r.get("static_max", math.nan) for r in rows], "--", label=r"static max$_x$ $m_s g r$")
-    ax.plot(xs, [r.get("static_torque", math.nan) for r in rows], ":", label=r"$m_s(x_0) g r(x_0)$")
+    ax.plot(xs, [r.get("static_max", math.nan) for r in rows], "--", label=r"static max$_x$ $m_s\,g\,r$")
+    ax.plot(xs, [r.get("static_torque", math.nan) for r in rows], ":", label=r"$m_s(x_0)\,g\,r(x_0)$")
     ax.set_xlabel(f"{param} ({unit})" if unit else param)
     ax.set_ylabel("torque (N m)")
     ax.set_title(f"{case}: threshold torque vs {param}")

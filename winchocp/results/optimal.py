@@ -79,7 +79,8 @@ class OptimalResult:
 
     ``arcs`` lists the arc structure: ``(kind, mode, t_start, t_end, intervals)`` with kind
     ``upper``/``lower`` (|M| at its bound), ``taut`` (boundary arc S/ms = taut_margin),
-    ``speed`` (|v| = v_max) or ``free`` (piecewise-constant torque).  ``switching_times``
+    ``speed`` (|v| = v_max), ``free`` (piecewise-constant torque) or ``linear``
+    (continuous piecewise-linear torque, ``control="linear"``).  ``switching_times``
     are the junctions where the kind changes, and the times where the torque leaves or meets
     its bound inside an interior arc (a bang arc next to an interior arc stays part of it,
     e.g. case 1 ``effort``: full torque until 0.42 s).  ``mode_switch_times``: where the
