@@ -74,9 +74,15 @@ def test_import_does_not_load_matplotlib_or_scipy():
 
 def test_public_names():
     for name in ("simulate", "simulate_many", "get_model", "MODELS", "Trajectory",
-                 "EventRecord", "ParameterError", "IntegrationError"):
+                 "EventRecord", "ParameterError", "IntegrationError", "InfeasibleError", "threshold",
+                 "sweep", "optimize", "ThresholdResult", "OptimalResult", "clear_caches"):
         assert name in winchocp.__all__ and hasattr(winchocp, name)
+    for name in winchocp.__all__:  # every public name is documented
+        obj = getattr(winchocp, name)
+        if callable(obj):
+            assert obj.__doc__ and len(obj.__doc__.strip()) > 20, name
     assert issubclass(ParameterError, ValueError)
+    assert issubclass(winchocp.InfeasibleError, ValueError)
     assert set(MODELS) == set(CASES)
 
 

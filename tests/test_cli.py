@@ -5,7 +5,9 @@ in a subprocess to check the real entry point, exit codes and the absence of tra
 """
 from __future__ import annotations
 
+import importlib
 import json
+import math
 import os
 import subprocess
 import sys
@@ -475,6 +477,15 @@ def test_reproduce_malformed_case_file(capsys, tmp_path):
     ('figure = "3"\ntitle = "t"\ncase = "ex1"\ny = "xx"\n[[runs]]\nparams = {}\n', "'xx' is not a quantity"),
     ('figure = "3"\ntitle = "t"\ncase = "ex1"\n[[runs]]\nparams = {M = "abc"}\n', "runs[0].params.M"),
     ('figure = "3"\ntitle = "t"\ncase = "ex7"\n[[runs]]\nparams = {}\n', "case: unknown case"),
+    # keys of the other kind of figure were silently ignored, settings checked only when reached
+    ('figure = "3"\ntitle = "t"\ncase = "ex1"\nobjective = "time"\n[[runs]]\nparams = {}\n',
+     "do not apply to a simulate figure"),
+    ('figure = "3"\ntitle = "t"\ncase = "ex1"\nmethod = "rk4"\n[[runs]]\nparams = {}\n', "method"),
+    ('figure = "3"\ntitle = "t"\ncase = "ex1"\nt_end = -1\n[[runs]]\nparams = {}\n', "t_end"),
+    ('figure = "O"\ntitle = "t"\ncase = "ex1"\nkind = "optimize"\nt_end = 3.0\n', "t_end"),
+    ('figure = "O"\ntitle = "t"\ncase = "ex1"\nkind = "optimize"\nparams = {Mmaxx = 80}\n', "Mmaxx"),
+    ('figure = "O"\ntitle = "t"\ncase = "ex1"\nkind = "optimize"\nintervals = -5\n', "intervals"),
+    ('figure = "O"\ntitle = "t"\ncase = "ex1"\nkind = "optimize"\nobjective = "fast"\n', "objective"),
 ])
 def test_reproduce_invalid_case_file_names_file(capsys, tmp_path, text, word):
     folder = tmp_path / "cases"
@@ -552,3 +563,17 @@ def test_an_unexpected_exception_is_one_line_and_exit_1(capsys, monkeypatch):
     monkeypatch.setenv("WINCHOCP_DEBUG", "1")
     with pytest.raises(ZeroDivisionError):
         main(["cases"])
+
+
+def test_threshold_non_convergence_is_one_line_exit_1(capsys, monkeypatch):
+    """A Newton solve that does not converge is said as such (it was reported as an
+    'integration failed' at a made-up t = 0)."""
+    threshold_module = importlib.import_module("winchocp.threshold")  # (the package exports the function)
+    from winchocp.errors import ConvergenceError
+
+    def fail(*args, **kwargs):
+        raise ConvergenceError("threshold: Newton did not converge", math.nan)
+    monkeypatch.setattr(threshold_module, "threshold", fail)
+    rc, out, err = run(capsys, "threshold", "ex3")
+    assert rc == 1 and out == "" and err.strip() == "winchocp: no convergence: threshold: Newton did not converge"
+    assert issubclass(ConvergenceError, RuntimeError)

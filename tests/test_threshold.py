@@ -231,7 +231,7 @@ def test_static_thresholds_stay_static(case, params):
 def test_ex3_paper_claim_equilibrium_torque():
     """gr = 0.02: 49.05 N m (= m g r0) is not enough; the threshold is 49.0520776 N m."""
     res = threshold("ex3", verify=False)
-    assert res.threshold == pytest.approx(49.05207757516, rel=1e-11)
+    assert res.threshold == pytest.approx(ex3_reference_threshold({}), rel=1e-11)  # 49.0520775752
     tr = simulate("ex3", {"M": 49.051}, method="cvodes", t_end=200)
     assert tr.status != "fully_wound" and tr.x.max() < 1.0
 

@@ -7,7 +7,8 @@ threshold torque (:func:`threshold`).  matplotlib and scipy are not imported her
 """
 from __future__ import annotations
 
-from .errors import InfeasibleError, IntegrationError, ParameterError
+from .caching import clear_caches
+from .errors import ConvergenceError, InfeasibleError, IntegrationError, ParameterError
 from .models import MODELS, get_model
 from .results import EventRecord, Trajectory
 from .simulate import simulate, simulate_many
@@ -18,6 +19,6 @@ from .results.optimal import OptimalResult
 
 __version__ = "0.1.0"
 
-__all__ = ["EventRecord", "InfeasibleError", "IntegrationError", "MODELS", "OptimalResult",
-           "ParameterError", "ThresholdResult", "Trajectory", "get_model", "optimize", "simulate",
-           "simulate_many", "sweep", "threshold"]
+__all__ = ["ConvergenceError", "EventRecord", "InfeasibleError", "IntegrationError", "MODELS", "OptimalResult",
+           "ParameterError", "ThresholdResult", "Trajectory", "clear_caches", "get_model", "optimize",
+           "simulate", "simulate_many", "sweep", "threshold"]

@@ -11,10 +11,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .errors import ParameterError
+from .errors import InfeasibleError, ParameterError
 
-_TOP_KEYS = {"figure", "title", "caption", "case", "kind", "x", "y", "ylabel", "styles", "t_end",
-             "method", "runs", "objective", "params", "intervals", "degree"}
+_COMMON_KEYS = {"figure", "title", "caption", "case", "kind"}
+#: the keys each kind of file uses (a key of the other kind would be silently ignored)
+_KIND_KEYS = {"simulate": _COMMON_KEYS | {"x", "y", "ylabel", "styles", "t_end", "method", "runs"},
+              "optimize": _COMMON_KEYS | {"objective", "params", "intervals", "degree"}}
+_TOP_KEYS = set().union(*_KIND_KEYS.values())
 _RUN_KEYS = {"label", "params", "style"}
 
 
@@ -73,8 +76,12 @@ def load(path: "str | Path") -> FigureSpec:
         runs.append(RunSpec(str(run.get("label", f"run {i + 1}")), dict(run.get("params", {})),
                             str(run.get("style", "-"))))
     kind = data.get("kind", "simulate")
-    if kind not in ("simulate", "optimize"):
+    if kind not in _KIND_KEYS:
         raise ParameterError(f"{path}: kind", f"{kind!r} is not known", "simulate or optimize")
+    misplaced = set(data) - _KIND_KEYS[kind]
+    if misplaced:
+        raise ParameterError(str(path), f"key(s) {sorted(misplaced)} do not apply to a {kind} figure",
+                             ", ".join(sorted(_KIND_KEYS[kind])))
     if kind == "simulate" and not runs:
         raise ParameterError(str(path), "a simulate figure needs at least one [[runs]] table")
     y = data.get("y", ["x"])
@@ -82,6 +89,9 @@ def load(path: "str | Path") -> FigureSpec:
     x = str(data.get("x", "t"))
     if kind == "simulate":
         _check_runs(path, str(data["case"]), runs, (x,) + y)
+        _check_settings(path, data)
+    else:
+        _check_optimize(path, data)
     return FigureSpec(
         path=path, figure=str(data["figure"]), title=str(data["title"]), case=str(data["case"]),
         kind=kind, caption=str(data.get("caption", "")), x=x, y=y, ylabel=str(data.get("ylabel", "")),
@@ -115,6 +125,39 @@ def _check_runs(path: Path, case: str, runs: list, plotted: tuple) -> None:
             if not isinstance(name, str) or name not in known:
                 raise ParameterError(f"{path}: x/y", f"{name!r} is not a quantity of a {case} run",
                                      ", ".join(known))
+
+
+def _check_settings(path: Path, data: dict) -> None:
+    """The integrator and span of a simulate figure, checked at load (errors name the file)."""
+    from . import checks
+    from .integrators import METHODS
+
+    method = data.get("method", "idas")
+    if not isinstance(method, str) or method.lower() not in METHODS:
+        raise ParameterError(f"{path}: method", f"{method!r} is not a known integrator", " or ".join(METHODS))
+    if data.get("t_end") is not None:
+        try:
+            checks.number("t_end", data["t_end"], 0.0, float("inf"), low_open=True, high_open=True)
+        except ParameterError as err:
+            raise ParameterError(f"{path}: t_end", err.message, "a finite number > 0 (s)") from None
+
+
+def _check_optimize(path: Path, data: dict) -> None:
+    """The objective, mesh and parameters of an optimize figure, checked as optimize() checks
+    them, before any work (a misspelt ``Mmaxx`` was silently ignored)."""
+    from . import checks
+    from .ocp_problem import check_request
+    from .optimize import MAX_FIRST_INTERVALS
+
+    try:
+        for name, low, high in (("intervals", 2, MAX_FIRST_INTERVALS), ("degree", 1, 9)):
+            if data.get(name) is not None:
+                checks.integer(name, data[name], low, high)
+        check_request(str(data["case"]), str(data.get("objective", "time")).lower(), dict(data.get("params", {})))
+    except ParameterError as err:
+        raise ParameterError(f"{path}: {err.name}", err.message, err.allowed) from None
+    except InfeasibleError as err:
+        raise InfeasibleError(f"{path}: {err.name}", err.message) from None
 
 
 def load_all(folder: "str | Path") -> list[FigureSpec]:

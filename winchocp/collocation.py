@@ -46,9 +46,12 @@ from typing import Any, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
+from .caching import BoundedCache
 from .ocp_derivatives import MappedCall, derivative_functions
 from .ocp_parts import OBJECTIVES, Arc, ArcSolution, Solution, dae_functions, interval_function, radau
 
+#: A cached NLP restarts from its last solution when no number of the problem changed by
+#: more than this (relative); otherwise from the initial guess.
 RESTART_CHANGE = 0.1
 
 #: IPOPT options used for every solve (tolerances are those the refinement relies on).
@@ -585,7 +588,8 @@ def _call_quietly(solver: ca.Function, **args) -> dict:
     return res
 
 
-_CACHE: dict[tuple, Transcription] = {}
+#: NLPs by structure and mesh (a refinement study builds one per mesh)
+_CACHE = BoundedCache("NLPs", 64)
 
 
 def transcription(case: str, option_key: tuple, objective: str, arcs: Sequence[Arc],
@@ -594,7 +598,7 @@ def transcription(case: str, option_key: tuple, objective: str, arcs: Sequence[A
     key = (case, option_key, objective, tuple(arcs), int(degree), bool(rate))
     tr = _CACHE.get(key)
     if tr is None:
-        tr = _CACHE[key] = Transcription(case, option_key, objective, arcs, degree, rate)
+        tr = _CACHE.put(key, Transcription(case, option_key, objective, arcs, degree, rate))
     return tr
 
 
@@ -604,4 +608,5 @@ def cache_info() -> dict:
 
 
 def clear_cache() -> None:
+    """Forget the cached NLPs (:func:`winchocp.caching.clear_caches` forgets every cache)."""
     _CACHE.clear()

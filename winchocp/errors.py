@@ -58,6 +58,11 @@ class IntegrationError(WinchError, RuntimeError):
         return type(self), (self.args[0], self.t, self.result)
 
 
+class ConvergenceError(IntegrationError):
+    """An iteration over integrations (the threshold's Newton solves) did not converge; ``t``
+    is NaN where the failure has no time."""
+
+
 def _normal(name: str) -> str:
     """A name in lower case with the leading zeros of its numbers dropped."""
     return re.sub(r"(?<!\d)0+(\d)", r"\1", name.lower())

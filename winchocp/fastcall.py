@@ -83,13 +83,13 @@ def buffered(f: ca.Function) -> Buffered:
     caller = _BUFFERS.get(key)
     if caller is None or caller.f is not f:
         if len(_BUFFERS) >= _MAX_BUFFERS:
-            _BUFFERS.pop(next(iter(_BUFFERS)))
+            _BUFFERS.pop(next(iter(list(_BUFFERS))), None)
         caller = _BUFFERS[key] = Buffered(f)
     return caller
 
 
 def forget(f: ca.Function) -> None:
     """Drop the callers of ``f`` (every thread's), e.g. when ``f`` leaves a cache."""
-    for key in [k for k, caller in _BUFFERS.items() if caller.f is f]:
-        del _BUFFERS[key]
+    for key in [k for k, caller in list(_BUFFERS.items()) if caller.f is f]:
+        _BUFFERS.pop(key, None)
 

@@ -17,23 +17,30 @@ import contextlib
 import os
 import re
 import tempfile
+import threading
 
 import casadi as ca
 import numpy as np
 
+from .caching import BoundedCache
 from .models import DAE
 from .fastcall import buffered, forget
 from .vectorize import evaluate
 
 METHODS = ("idas", "cvodes")
-_CACHE: dict[tuple, ca.Function] = {}
-_MAP_CACHE: dict[tuple, ca.Function] = {}
-_MAP_CACHE_SIZE = 32
+# (dae, Function) per key: the entry keeps its DAE alive, so that no other DAE can take the
+# id() the key was made with; evicted Functions leave their buffers with them
+_CACHE = BoundedCache("integrators", 128, on_evict=lambda entry: forget(entry[1]))
+# batch sizes vary run to run: the newest mapped integrators only
+_MAP_CACHE = BoundedCache("mapped integrators", 32, on_evict=lambda entry: forget(entry[1]))
 #: |S| (N) beyond which IDAS is not called: squares of such values overflow, and IDACalcIC
 #: was seen to loop forever (case 1 with g ~ 1e150)
 _OVERFLOW = 1e100
 _STAMP = re.compile(r"CasADi - \d{4}-\d\d-\d\d \d\d:\d\d:\d\d")
 _STDERR_SINK = None
+# fd 2 is one per process: threads take turns redirecting it (CasADi's calls hold the GIL,
+# so they would not run side by side anyway); a thread may nest its own redirections
+_STDERR_LOCK = threading.RLock()
 _MESSAGES_KEPT = 5
 
 
@@ -44,7 +51,8 @@ def integrator(dae: DAE, method: str, rtol: float, atol: float, n: int) -> ca.Fu
     ``xf`` (x, v and the work of the torque W, J) and ``zf`` (IDAS).
     """
     key = (id(dae), method, rtol, atol, n)
-    if key not in _CACHE:
+    hit = _CACHE.get(key)
+    if hit is None or hit[0] is not dae:
         t_start, span, tau = ca.SX.sym("t_start"), ca.SX.sym("span"), ca.SX.sym("tau")
         explicit = method == "cvodes"
         base = dae.dict(explicit=explicit)
@@ -72,8 +80,9 @@ def integrator(dae: DAE, method: str, rtol: float, atol: float, n: int) -> ca.Fu
             spec["z"] = dae.z
             spec["alg"] = ca.substitute(base["alg"], old, new)
         grid = np.linspace(0.0, 1.0, n + 1)[1:]
-        _CACHE[key] = ca.integrator(f"{dae.model.name}_{method}_{n}", method, spec, 0.0, grid, opts)
-    return _CACHE[key]
+        hit = _CACHE.put(key, (dae, ca.integrator(f"{dae.model.name}_{method}_{n}", method, spec, 0.0,
+                                                  grid, opts)))
+    return hit[1]
 
 
 def mapped(f: ca.Function, batch: int) -> ca.Function:
@@ -83,11 +92,10 @@ def mapped(f: ca.Function, batch: int) -> ca.Function:
     if batch == 1:
         return f
     key = (id(f), batch)
-    if key not in _MAP_CACHE:
-        if len(_MAP_CACHE) >= _MAP_CACHE_SIZE:  # batch sizes vary run to run: keep the newest
-            forget(_MAP_CACHE.pop(next(iter(_MAP_CACHE))))
-        _MAP_CACHE[key] = f.map(batch, "serial")
-    return _MAP_CACHE[key]
+    hit = _MAP_CACHE.get(key)
+    if hit is None or hit[0] is not f:
+        hit = _MAP_CACHE.put(key, (f, f.map(batch, "serial")))
+    return hit[1]
 
 
 def pointwise(f: ca.Function, t, X, P, Z=0.0) -> np.ndarray:
@@ -172,9 +180,11 @@ def _call(f: ca.Function, batch: int, x0, z0, p, method: str):
 
 
 def _new_sink_in_child() -> None:
-    """A forked worker must not share the parent's sink (one file offset for all)."""
-    global _STDERR_SINK
+    """A forked worker must not share the parent's sink (one file offset for all), nor
+    inherit its lock held by another thread of the parent."""
+    global _STDERR_SINK, _STDERR_LOCK
     _STDERR_SINK = None
+    _STDERR_LOCK = threading.RLock()
 
 
 if hasattr(os, "register_at_fork"):
@@ -185,24 +195,25 @@ if hasattr(os, "register_at_fork"):
 def captured_stderr():
     """Keep SUNDIALS' C-level messages off the terminal; on failure, add them to the error."""
     global _STDERR_SINK
-    if _STDERR_SINK is None:
-        _STDERR_SINK = tempfile.TemporaryFile()
-    sink = _STDERR_SINK.fileno()
-    saved = os.dup(2)
-    os.dup2(sink, 2)
-    try:
-        yield
-    except RuntimeError as err:
-        os.dup2(saved, 2)
-        text = _drain(sink)
-        if text:
-            raise RuntimeError(f"{err} SUNDIALS: {text}") from None
-        raise
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-        if os.lseek(sink, 0, os.SEEK_CUR):  # messages of a call that succeeded: dropped
-            _drain(sink)
+    with _STDERR_LOCK:
+        if _STDERR_SINK is None:
+            _STDERR_SINK = tempfile.TemporaryFile()
+        sink = _STDERR_SINK.fileno()
+        saved = os.dup(2)
+        os.dup2(sink, 2)
+        try:
+            yield
+        except RuntimeError as err:
+            os.dup2(saved, 2)
+            text = _drain(sink)
+            if text:
+                raise RuntimeError(f"{err} SUNDIALS: {text}") from None
+            raise
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            if os.lseek(sink, 0, os.SEEK_CUR):  # messages of a call that succeeded: dropped
+                _drain(sink)
 
 
 def _drain(fd: int) -> str:

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import IntegrationError
 from .ocp_parts import Solution
 from .ocp_problem import Problem
 
@@ -41,7 +42,7 @@ def simulated_guess(pr: Problem) -> Guess:
     for Mg in candidates:
         try:
             traj = simulate(pr.case, pr.model_params(M=Mg), t_end=t_end, rtol=1e-8, atol=1e-10)
-        except Exception:   # noqa: BLE001 - a failed guess falls back to the next torque
+        except IntegrationError:   # a failed guess falls back to the next torque
             continue
         xs = traj.x
         hit = np.nonzero(xs >= target - 1e-12)[0] if up else np.nonzero(xs <= target + 1e-12)[0]

@@ -16,9 +16,8 @@ from .models import get_model
 KINDS = ("free", "linear", "upper", "lower", "taut", "speed")
 
 
+#: The objectives of :func:`winchocp.optimize`.
 OBJECTIVES = ("time", "effort", "peak")
-#: A cached NLP restarts from its last solution when no number of the problem changed by
-#: more than this (relative); otherwise from the initial guess.
 
 
 @dataclass(frozen=True)

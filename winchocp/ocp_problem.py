@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
-from .ocp_parts import dae_functions
+from .ocp_parts import OBJECTIVES, dae_functions
 from . import checks
 from .errors import InfeasibleError, ParameterError
 from .models import get_model
@@ -23,7 +23,6 @@ DEFAULT_MMAX = 80.0
 #: Final time of ``effort`` and ``peak`` when ``T`` is not given (s); feasible at the paper's
 #: data and ``Mmax`` = 80 (the minimum times are about 3.33, 7.70, 3.64 and 2.20 s).
 DEFAULT_T = {"ex1": 8.0, "ex2": 15.0, "ex3": 6.0, "ex4": 5.0}
-OBJECTIVES = ("time", "effort", "peak")
 
 
 # ---------------------------------------------------------------------------------------
@@ -53,6 +52,12 @@ OCP_PARAMETERS = {
                "distance of interval midpoints)",
                _number("dM_max", 0.0, True, "a finite number > 0 N m/s")),
 }
+
+
+def check_request(case, objective: str, params: Mapping[str, Any] | None = None) -> None:
+    """Check an optimal-control request as :func:`winchocp.optimize` does (names, ranges,
+    relations, feasibility); raises ParameterError or InfeasibleError, returns nothing."""
+    _setup(case, objective, params, None)
 
 
 def ocp_parameters(case: str | None = None) -> list[dict]:

@@ -14,6 +14,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from .caching import cleared_with_the_others
 from .ocp_parts import Solution, dae_functions
 from .fastcall import buffered
 from .integrators import captured_stderr
@@ -38,7 +39,8 @@ VERIFY_RTOL = 1e-13
 VERIFY_FALLBACK = (1e-12, 1e-11, 1e-10)
 
 
-@lru_cache(maxsize=None)
+@cleared_with_the_others
+@lru_cache(maxsize=64)  # one per arc kind and output count: many after mesh refinements
 def _integrator(case: str, option_key: tuple, kind: str, points: int, tol: float = VERIFY_RTOL):
     """IDAS over one span in normalised time, t = tk + hk tau, tau in [0, 1], with
     ``points`` + 1 equidistant outputs.
@@ -95,7 +97,7 @@ def p_full(pr, M, mode: int) -> np.ndarray:
     return p
 
 
-def verify(pr, sol: Solution, degree: int, substeps: int = VERIFY_SUBSTEPS) -> dict:
+def verify(pr, sol: Solution, substeps: int = VERIFY_SUBSTEPS) -> dict:
     """Re-simulate the optimal control with IDAS from the initial state (see module doc).
 
     Piecewise-constant arcs are integrated interval by interval (a restart at every torque

@@ -95,7 +95,6 @@ SAFETY = 0.5
 #: From this many first-mesh intervals on, a uniform solve on SEQUENCE_INTERVALS starts it.
 SEQUENCE_FROM = 200
 SEQUENCE_INTERVALS = 50
-#: ``control`` argument -> arc kind of interior arcs.
 
 
 def _solve(pr: Problem, arcs, fracs, guess: Callable, durations, degree, warm: Solution | None = None):
@@ -251,10 +250,10 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     # 10**6 intervals ran the machine out of memory
     intervals = checks.integer("intervals", intervals, 2, MAX_FIRST_INTERVALS)
     degree = checks.integer("degree", degree, 1, 9)
-    for name, value in (("tol", tol), ("state_tol", state_tol), ("path_tol", path_tol)):
-        if value is not None or name != "tol":
-            checks.number(name, value, 0.0, math.inf, low_open=True, high_open=True,
-                          allowed=f"a number with {name} > 0")
+    tol, state_tol, path_tol = (
+        None if value is None and name == "tol" else
+        checks.number(name, value, 0.0, math.inf, low_open=True, high_open=True, allowed=f"a number with {name} > 0")
+        for name, value in (("tol", tol), ("state_tol", state_tol), ("path_tol", path_tol)))
     refine, verify_result = checks.flag("refine", refine), checks.flag("verify_result", verify_result)
     control = control.lower() if isinstance(control, str) else control
     objective = objective.lower() if isinstance(objective, str) else objective
@@ -277,7 +276,7 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
                        "iterate, not a solution. " + log.message)
         converged = False
     if verify_result and ver is None and sol_f.success:  # (a failed solve's iterate: no replay)
-        ver = verify(pr, sol_f, degree)
+        ver = verify(pr, sol_f)
         if "failure" in ver:
             log.message += ver["failure"] + ". "
             converged = False
@@ -467,7 +466,7 @@ def _refine(pr: Problem, best: tuple, degree: int, tol, state_tol: float, path_t
         if not verify_result:
             converged = True
             break
-        ver_prev, ver = ver, verify(pr, sol_c, degree)
+        ver_prev, ver = ver, verify(pr, sol_c)
         log.history[-1].update(verification=ver)
         if "failure" in ver:
             log.message += ver["failure"] + ". "
@@ -529,8 +528,8 @@ def _explain_failure(pr: Problem, sol: Solution, intervals: int, degree: int, lo
         return
     if pr.T is not None:
         T_mesh = _min_time(pr, intervals, degree, refine=False)
-        if T_mesh is None or pr.T < T_mesh:
-            T_min = _min_time(pr, intervals, degree, refine=True)
+        T_min = _min_time(pr, intervals, degree, refine=True) if T_mesh is None or pr.T < T_mesh else None
+        if T_min is not None:  # (None: the minimum time itself was not found; nothing known)
             reach = "cannot reach the target at all" if T_mesh is None else f"needs T >= {T_mesh:.9g} s"
             raise InfeasibleError("T", f"T = {pr.T:g} s is feasible (the minimum time is {T_min:.9g} s) "
                                   f"but too close to it for the first, uniform mesh of {intervals} "

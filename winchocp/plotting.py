@@ -91,7 +91,14 @@ def plot_figure(spec, trajectories, path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(f"Fig. {spec.figure}: {spec.title}", fontsize=10)
-    fig.tight_layout()
+    if spec.caption:  # the case file's caption, under the axes
+        import textwrap
+
+        fig.text(0.5, 0.01, textwrap.fill(spec.caption, 100), ha="center", va="bottom", fontsize=8,
+                 color="0.3")
+        fig.tight_layout(rect=(0.0, 0.06, 1.0, 1.0))
+    else:
+        fig.tight_layout()
     out = save_figure(fig, path)
     plt.close(fig)
     return out

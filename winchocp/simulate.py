@@ -23,7 +23,7 @@ from .fastcall import buffered
 from .integrators import METHODS, integrator, pointwise, run_batch
 from .models import DAE, get_model
 from .parallel import parallel_map, worker_count
-from .results.trajectory import (EventRecord, SolverStats, Trajectory, pack_trajectories,
+from .results.trajectory import (ARRAY_FIELDS, EventRecord, SolverStats, Trajectory, pack_trajectories,
                                  unpack_trajectories)
 
 #: smallest absolute tolerance accepted (m, m/s): far below any physical use
@@ -538,7 +538,7 @@ def _assemble(model, dae: DAE, runs: list[_Run], method, rtol, atol) -> list[Tra
         sl = slice(start, start + size)
         start += size
         o = dict(zip(names, out[:, sl]))
-        extra = {k: v for k, v in o.items() if k not in ("S", "alg", "omega", "r", "ms", "mb", "a", "taut")}
+        extra = {k: v for k, v in o.items() if k not in ARRAY_FIELDS and k != "alg"}
         extra["work"] = W[sl]
         energy_error = None
         if dae.has_energy:

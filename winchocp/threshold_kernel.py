@@ -9,10 +9,11 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from .caching import BoundedCache
 from .models import get_model
 
 GRID = 401  #: output points of a survey run
-_KERNELS: dict[tuple, "_Kernel"] = {}
+_KERNELS = BoundedCache("threshold kernels", 32)
 
 
 class _Kernel:
@@ -111,6 +112,7 @@ def kernel(case, options=None, rtol=1e-11, atol=1e-13, n=GRID) -> _Kernel:
     """The cached :class:`_Kernel` of a case, option set, tolerances and survey grid size."""
     model = get_model(case)
     key = (model.name, model.option_key(options), rtol, atol, n)
-    if key not in _KERNELS:
-        _KERNELS[key] = _Kernel(model, dict(model.option_key(options)), rtol, atol, n)
-    return _KERNELS[key]
+    found = _KERNELS.get(key)
+    if found is None:
+        found = _KERNELS.put(key, _Kernel(model, dict(model.option_key(options)), rtol, atol, n))
+    return found

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from .errors import InfeasibleError, IntegrationError
+from .errors import ConvergenceError, InfeasibleError, IntegrationError
 from .integrators import captured_stderr
 from .threshold_kernel import _Kernel
 
@@ -42,8 +42,10 @@ class _Solve:
                 out = np.array(F(x0=np.concatenate([y0, S0.reshape(-1, order="F")]),
                                  p=np.concatenate([self.p(M, mode), [lo, hi]]))["xf"])
         except RuntimeError as err:
+            unit = "m (x-domain)" if self.K.kind == "x" else "s"
             raise IntegrationError(f"{self.K.model.name} threshold: integrator failed at M = {M:.12g} N m "
-                                   f"on [{lo:g}, {hi:g}]: {str(err).splitlines()[-1]}", hi) from None
+                                   f"on [{lo:g}, {hi:g}] {unit}: {str(err).splitlines()[-1]}",
+                                   math.nan if self.K.kind == "x" else hi) from None
         return out[:ny], out[ny:].reshape(nd, ny, -1)
 
     def predict(self, start, derivs=None) -> float:
@@ -148,7 +150,7 @@ class _Solve:
             M, X = M + dM, X + dX
             if abs(dM) <= 1e-10 * abs(M) and abs(dX) <= 1e-7 * (self.l - self.x0):
                 return M, X, abs(w), abs(dM)
-        raise IntegrationError("threshold: Newton on the touching point did not converge", 0.0)
+        raise ConvergenceError("threshold: Newton on the touching point did not converge", math.nan)
 
     def solve_x(self, start=None):
         """Static or x-domain threshold: survey at M_s, then Newton on the touching point."""
@@ -225,7 +227,7 @@ class _Solve:
             bracket = (xs[k - 2] if k >= 2 else self.x0, xs[k + 2] if k + 2 < xs.size else self.l)
             M, X, res, step = self.newton_x(Mc[k], xs[k], *bracket)
         else:
-            raise IntegrationError("threshold: the touching point did not settle", 0.0)
+            raise ConvergenceError("threshold: the touching point did not settle", math.nan)
         G, dG, mode = self.chain_x(M, X, full=True)
         # implicit function theorem on [w(x*), w'(x*)] = 0: d(M*, x*)/dp; dM*/dp = -G_p/G_M
         f, fx, fw, fp = (np.array(v, dtype=float).ravel() for v in self.K.fq(X, G, self.p(M, mode)))
@@ -266,7 +268,7 @@ class _Solve:
             if abs(dM) <= tol * abs(M) or 2 * prev >= abs(dM) > prev * 0.5 and abs(dM) <= 1e-9 * abs(M):
                 return M, abs(v), abs(dM)
             prev = abs(dM)
-        raise IntegrationError("threshold: Newton did not converge", T)
+        raise ConvergenceError("threshold: Newton did not converge", T)
 
     def solve_t(self, start=None):
         """Newton on v(T; M) = 0, continued in the horizon T until the roots have converged.
@@ -318,7 +320,7 @@ class _Solve:
             T = Ts = T * min(1.5, max(grow, 1.05))
             M = M + (d1 * q / (1 - q) if 0 < q < 0.5 else 0.0)
         else:
-            raise IntegrationError("threshold: the late-time roots did not converge", T)
+            raise ConvergenceError("threshold: the late-time roots did not converge", T)
         Y, S = self.integrate("full", "end", [self.x0, self.values["v0"]], M, 0, 0.0, T)
         dG = S[:, 1, -1]
         return dict(M=M, sens=-dG / dG[self.K.iM], method="time-domain", x=float(x[-1]), t=None,

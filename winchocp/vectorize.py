@@ -11,6 +11,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from .caching import BoundedCache
 from .fastcall import buffered
 
 _UNARY = {
@@ -30,7 +31,7 @@ _BINARY = {
     ca.OP_OR: lambda a, b: ((a != 0) | (b != 0)).astype(float),
     ca.OP_IF_ELSE_ZERO: lambda c, a: np.where(c != 0, a, 0.0),
 }
-_CACHE: dict[int, "Vectorized"] = {}
+_CACHE = BoundedCache("numpy replays", 256)  # id(f) -> Vectorized (which keeps f alive)
 _REPLAY_FROM = 16  # columns: below this CasADi's own call is cheaper than the replay
 
 
@@ -108,7 +109,7 @@ def _rows(a) -> np.ndarray:
 
 def evaluate(f: ca.Function, *args) -> np.ndarray:
     """``f`` (one dense output) on every column of the arguments, as a (nnz_out, N) array."""
-    key = id(f)
-    if key not in _CACHE or _CACHE[key].f is not f:
-        _CACHE[key] = Vectorized(f)
-    return _CACHE[key](*args)
+    replay = _CACHE.get(id(f))
+    if replay is None or replay.f is not f:
+        replay = _CACHE.put(id(f), Vectorized(f))
+    return replay(*args)

@@ -18,7 +18,7 @@ from importlib import import_module
 from pathlib import Path
 from typing import Any, Sequence
 
-from ..errors import IntegrationError, ParameterError, WinchError
+from ..errors import ConvergenceError, IntegrationError, ParameterError, WinchError
 
 #: sub-command modules, in the order ``winchocp --help`` lists them
 COMMAND_MODULES = ("simulate_cmd", "threshold_cmd", "optimize_cmd", "reproduce_cmd")
@@ -110,6 +110,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
+    except ConvergenceError as err:
+        print(f"winchocp: no convergence: {_one_line(err)}", file=sys.stderr)
+        return 1
     except IntegrationError as err:
         print(f"winchocp: integration failed: {_one_line(err)}", file=sys.stderr)
         return 1

@@ -1,8 +1,8 @@
 """``winchocp threshold`` and ``winchocp sweep``: the threshold torque and its continuation."""
 from __future__ import annotations
 
+import csv
 import io
-import json
 import math
 import sys
 from pathlib import Path
@@ -72,13 +72,11 @@ def to_csv(rows: list[dict]) -> str:
     for r in rows:
         keys += [k for k in r if k not in keys]
     buf = io.StringIO()
-    buf.write(",".join(keys) + "\n")
+    out = csv.writer(buf, lineterminator="\n")  # quotes cells with commas, quotes or newlines
+    out.writerow(keys)
     for r in rows:
-        cells = []
-        for k in keys:
-            v = r.get(k, "")
-            cells.append(f"{v:.15g}" if isinstance(v, float) else json.dumps(v) if isinstance(v, str) and "," in v else str(v))
-        buf.write(",".join(cells) + "\n")
+        out.writerow([f"{v:.15g}" if isinstance(v, float) else str(v)
+                      for v in (r.get(k, "") for k in keys)])
     return buf.getvalue()
 
 

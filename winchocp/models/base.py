@@ -24,9 +24,7 @@ from ..checks import as_float, mapping, shown
 from ..errors import ParameterError, unknown_name
 from ..fastcall import buffered
 
-#: Names of the built-in outputs every model provides (see :class:`DAE.outputs`).
 SPEED_OF_LIGHT = 299_792_458.0  #: m/s, the bound on any speed given to the models
-STANDARD_OUTPUTS = ("omega", "r", "ms", "mb", "a", "S", "taut", "power")
 
 
 @dataclass(frozen=True)
@@ -265,6 +263,22 @@ class Model:
         if key not in cache:
             cache[key] = DAE(self, dict(key))
         return cache[key]
+
+    def __reduce_ex__(self, protocol):
+        """A registered case unpickles as the registered instance (its built DAEs and
+        integrators stay in use); any other instance by its state (below)."""
+        from . import MODELS, get_model
+
+        if MODELS.get(self.name) is self:
+            return get_model, (self.name,)
+        return object.__reduce_ex__(self, protocol)
+
+    def __getstate__(self) -> dict:
+        """Pickle without what is built on first use (the DAEs: CasADi SX cannot be pickled;
+        cached properties, e.g. the events' guard lambdas), so that results holding their
+        model travel to and from workers."""
+        cached = {k for cls in type(self).__mro__ for k, v in vars(cls).items() if isinstance(v, cached_property)}
+        return {k: v for k, v in self.__dict__.items() if k != "_dae_cache" and k not in cached}
 
     def __repr__(self) -> str:
         return f"<winchocp model {self.name}: {self.title}>"

@@ -9,8 +9,10 @@ import numpy as np
 
 from .base import ResultMixin, jsonable
 
-#: Columns written by :meth:`Trajectory.to_csv`, in order.
-CSV_COLUMNS = ("t", "x", "v", "S", "omega", "r", "ms", "mb", "a", "taut", "mode")
+#: The per-point arrays of a :class:`Trajectory` (its other outputs are in ``extra``)
+ARRAY_FIELDS = ("t", "x", "v", "S", "omega", "r", "ms", "mb", "a", "taut", "mode")
+#: Columns written by :meth:`Trajectory.to_csv`, in order (the ``extra`` outputs follow).
+CSV_COLUMNS = ARRAY_FIELDS
 
 
 @dataclass(frozen=True)
@@ -134,14 +136,11 @@ class Trajectory(ResultMixin):
         return "\n".join(lines)
 
 
-_ARRAY_FIELDS = ("t", "x", "v", "S", "omega", "r", "ms", "mb", "a", "taut", "mode")
-
-
 def pack_trajectories(trajectories: list[Trajectory]) -> tuple:
     """Many Trajectories as a few concatenated arrays plus per-run metadata: what a worker
     process sends back (pickling ~15 small arrays per run costs more than the run)."""
     sizes = [tr.t.size for tr in trajectories]
-    arrays = {k: np.concatenate([getattr(tr, k) for tr in trajectories]) for k in _ARRAY_FIELDS} if sizes else {}
+    arrays = {k: np.concatenate([getattr(tr, k) for tr in trajectories]) for k in ARRAY_FIELDS} if sizes else {}
     keys = sorted({k for tr in trajectories for k in tr.extra})
     extra = {k: np.concatenate([tr.extra.get(k, np.full(tr.t.size, np.nan)) for tr in trajectories])
              for k in keys}
@@ -160,7 +159,7 @@ def unpack_trajectories(packed: tuple) -> list[Trajectory]:
         sl = slice(start, start + size)
         start += size
         out.append(Trajectory(case=case, method=method, params=params, options=options,
-                              **{k: arrays[k][sl] for k in _ARRAY_FIELDS}, events=events,
+                              **{k: arrays[k][sl] for k in ARRAY_FIELDS}, events=events,
                               status=status, message=message, max_alg_residual=alg,
                               energy_balance_error=energy, stats=stats, rtol=rtol, atol=atol,
                               extra={k: extra[k][sl] for k in names}))
