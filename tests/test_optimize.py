@@ -11,6 +11,7 @@ condition S/ms = a + g >= 0:
 """
 from __future__ import annotations
 
+import importlib
 import json
 import math
 
@@ -175,14 +176,33 @@ def test_not_converged_is_not_optimal(capsys, monkeypatch):
     assert not res.converged and res.status != "optimal" and "IDA_LINESEARCH_FAIL" in res.message
 
 
+def _case1_exact_replay(breaks, torques):
+    """x(T), v(T) of case 1 (paper data) under a piecewise-constant torque, in closed form:
+    (m + Mb/2) r a = M - r (m - rho x) g is linear in x (hyperbolic functions per step, in
+    long double)."""
+    L = np.longdouble
+    m, Mb, l, r, g = L(20), L(10), L(20), L("0.25"), L("9.81")
+    k = np.sqrt(r * m / l * g / ((m + Mb / 2) * r))
+    x = v = L(0)
+    for t0, t1, M in zip(breaks[:-1], breaks[1:], torques):
+        h = L(t1) - L(t0)
+        x_eq = (r * m * g - L(M)) / (r * m / l * g)  # where the acceleration vanishes
+        y = x - x_eq
+        x, v = x_eq + y * np.cosh(k * h) + v / k * np.sinh(k * h), y * k * np.sinh(k * h) + v * np.cosh(k * h)
+    return float(x), float(v)
+
+
 def test_effort_case1_T15_matches_the_optimality_conditions():
     J_ref, ts_ref = reference_effort(15.0)
     res = optimize("ex1", "effort", params={"T": 15.0})       # piecewise-constant torque
     assert res.T == 15.0 and res.history[-1]["status"] == "Solve_Succeeded"
-    # the open-loop re-simulation over 15 s amplifies errors ~1e4-fold: it ends ~2e-6 m off
-    # target, above state_tol (1e-7), so the result is not called optimal and says why
-    assert not res.converged and res.status == "Solve_Succeeded"
-    assert res.verification.x_error > res.tolerances["state_tol"] and "re-simulation" in res.message
+    # the open-loop hoist amplifies errors ~5e3-fold over 15 s; the re-simulation must still
+    # tell the control's true end (closed form) to well within state_tol (it reported 2.3e-6
+    # m, its own error, and called the optimum unconfirmed)
+    x_T, v_T = _case1_exact_replay(*res.torque_schedule())
+    assert abs(res.verification.x_error - abs(x_T - 20.0)) < 2e-8
+    assert abs(res.verification.v_error - abs(v_T)) < 2e-8
+    assert res.converged and res.status == "optimal"
     assert abs(res.objective_value - J_ref) / J_ref < 1e-5
     assert res.objective_value >= J_ref * (1 - 1e-9)         # a restricted control class
     # the torque is at its bound until the junction of the reference; the reported switch
@@ -489,3 +509,37 @@ def test_model_options_reach_the_transcription():
     assert res.options["differentiate_inertia"] is True
     assert res.T > base.T + 0.1
     _check_verified(res)
+
+
+def test_requests_beyond_the_transcriptions_reach_are_named():
+    """Found by an audit: a start paying out too fast was blamed on Mmax "stalling at x0";
+    a T or v_max beyond the longest phase (1e4 s) was accepted and IPOPT then failed."""
+    # from x0 = 0.1 m at 5 m/s downwards, full torque decelerates at most
+    # (80 - 49.05 + 2.4525 x) / 6.25 < 5 m/s^2: stopping takes v^2 / 2a > 2.5 m, more than 0.1 m
+    with pytest.raises(InfeasibleError) as info:
+        optimize("ex1", "time", params={"x0": 0.1, "v0": -5.0})
+    assert info.value.name == "v0" and "run off the drum" in str(info.value)
+    with pytest.raises(ParameterError) as info:
+        optimize("ex1", "effort", params={"T": 1e6})
+    assert info.value.name == "T" and "10000" in str(info.value)
+    with pytest.raises(InfeasibleError) as info:      # 20 m at 1e-6 m/s: 2e7 s
+        optimize("ex1", "time", params={"v_max": 1e-6})
+    assert info.value.name == "v_max"
+    with pytest.raises(InfeasibleError) as info:      # 20 m at 1 m/s: 20 s > T = 8 s
+        optimize("ex1", "effort", params={"v_max": 1.0})
+    assert info.value.name == "T" and "20 s" in str(info.value)
+
+
+def test_failed_first_solve_without_a_minimum_time_is_explained(monkeypatch):
+    """When the minimum-time solves fail too, the explanation of a failed fixed-T solve
+    formatted None (TypeError; an audit: peak T = 8 with taut_margin = 9.8)."""
+    from types import SimpleNamespace
+
+    from winchocp.ocp_problem import _setup
+
+    opt = importlib.import_module("winchocp.optimize")
+    monkeypatch.setattr(opt, "_min_time", lambda *args, **kwargs: None)
+    log = SimpleNamespace(message="")
+    pr = _setup("ex1", "effort", {"T": 8.0}, None)
+    opt._explain_failure(pr, SimpleNamespace(status="Infeasible_Problem_Detected"), 100, 3, log)
+    assert "IPOPT found no feasible point" in log.message

@@ -35,13 +35,17 @@ def _number(name: str, low: float = -math.inf, low_open: bool = True, allowed: s
     return check
 
 
+#: the longest phase (s) the transcription allows (a bound of its duration variables)
+MAX_DURATION = 1e4
+
 #: name -> (unit, default, description, checker)
 OCP_PARAMETERS = {
     # (an upper end: Mmax = 1e300 overflowed the objective's scale Mmax^2 T)
     "Mmax": ("N m", DEFAULT_MMAX, "torque bound, |M| <= Mmax",
              _number("Mmax", 0.0, True, "a number with 0 < Mmax < 1e100 N m", high=1e100)),
     "T": ("s", None, "final time of objectives effort and peak (default per case)",
-          _number("T", 0.0, True, "a finite number > 0 s")),
+          _number("T", 0.0, True, f"a number with 0 < T <= {MAX_DURATION:g} s (the longest phase "
+                  "the transcription allows)", high=MAX_DURATION * (1 + 1e-15))),
     "target": ("m", None, "final wound length x(T) (default l, the whole rope)",
                _number("target", allowed="a finite number in [0, l] m")),
     "taut_margin": ("N/kg", 0.0, "path constraint S/ms >= taut_margin (tension per hanging mass)",
@@ -107,7 +111,7 @@ class Problem:
     def prob(self, **over) -> dict:
         v = self.values
         out = dict(Mmax=self.Mmax, x0=v["x0"], v0=v["v0"], taut_margin=self.margin,
-                   x_lo=0.0, x_hi=v["l"], d_min=1e-9, d_max=1e4, target=self.target,
+                   x_lo=0.0, x_hi=v["l"], d_min=1e-9, d_max=MAX_DURATION, target=self.target,
                    phys=self.phys, v_max=self.v_max, dM_max=self.dM_max, T=self.T,
                    obj_scale={"time": 1.0, "effort": self.Mmax**2 * (self.T or 1.0),
                               "peak": self.Mmax}[self.objective])
@@ -155,6 +159,10 @@ def _check_reachable(model, values, options, Mmax: float, target: float) -> None
     top = max(float(run.x.max()), max((e.x for e in run.events), default=-math.inf))
     falls = (run.event("stalled") is not None or run.status == "rope_unwound"
              or (run.status == "t_end" and run.v[-1] <= 0.0))
+    if top < target and falls and run.status == "rope_unwound" and values["v0"] < 0.0:
+        raise InfeasibleError("v0", f"v0 = {values['v0']:g} m/s pays the rope out faster than Mmax = "
+                              f"{Mmax:g} N m can stop it: held from the start, full torque still lets "
+                              f"the rope run off the drum (x reaches 0 at t = {run.t_final:.6g} s)")
     if top < target and falls:
         raise InfeasibleError("Mmax", f"Mmax = {Mmax:g} N m held from the start stalls at x = "
                               f"{max(top, values['x0']):.6g} m, below the target {target:g} m; no "
@@ -226,6 +234,15 @@ def _setup(case, objective, params, bounds) -> Problem:
     if v_max is not None and abs(v0) > v_max:
         raise InfeasibleError("v_max", f"the initial speed |v0| = {abs(v0):g} m/s exceeds "
                               f"v_max = {v_max:g} m/s")
+    if v_max is not None:  # no faster than v_max: the hoist lasts at least distance / v_max
+        at_least = abs(target - x0) / v_max
+        if at_least > MAX_DURATION:
+            raise InfeasibleError("v_max", f"at v_max = {v_max:g} m/s the {abs(target - x0):g} m to the "
+                                  f"target take at least {at_least:.6g} s, beyond the longest phase "
+                                  f"the transcription allows ({MAX_DURATION:g} s)")
+        if T is not None and at_least > T:
+            raise InfeasibleError("T", f"T = {T:g} s is shorter than the {at_least:.6g} s that the "
+                                  f"{abs(target - x0):g} m to the target take at v_max = {v_max:g} m/s")
     mode0 = dae.initial_mode(values, x0, v0, lambda: target - x0)
     M_hold = _holding_torque(model, dae, values, mode0, x0)
     if target > x0 and v0 <= 0.0 and Mmax <= M_hold * (1 + 1e-12):   # round-off of m g r

@@ -47,6 +47,15 @@ def _integrator(case: str, option_key: tuple, kind: str, points: int, tol: float
 
     kind ``fixed``: torque given (in p); ``taut``/``speed``: the torque is an algebraic
     unknown fixed by S/ms = margin, resp. a = 0.
+
+    The states are x, v and, as in the simulator (:mod:`winchocp.integrators`), the work of
+    the torque over the span, W = integral of M omega dt from 0.  W is there for its error
+    control: it starts at 0 at every restart and grows at M omega, hundreds of times faster
+    than x, so its absolute tolerance holds the first steps after a restart far tighter than
+    the relative one on x.  Without it IDAS let through local errors of ~1e-12 m per torque
+    step, which the open-loop instability of the hoist amplified into a false x_error of
+    2.3e-6 m for case 1 ``effort`` over 15 s (800 steps; the replayed control's true error,
+    by a closed form: 4.36e-8 m; the re-simulation now ends 9e-9 m from it).
     """
     F = dae_functions(case, option_key)
     dae = F.dae
@@ -55,25 +64,32 @@ def _integrator(case: str, option_key: tuple, kind: str, points: int, tol: float
     def sub(e):
         return ca.substitute(e, dae.t, tk + hk * tau)
 
-    ode, alg = hk * sub(dae.ode), sub(dae.alg)
+    work = ca.SX.sym("W")
+    ode, alg = ca.vertcat(hk * sub(dae.ode), hk * sub(dae.outputs["power"])), sub(dae.alg)
     if kind == "linear":
         M = dae.p[F.i_M]
         rest = [dae.p[i] for i in range(dae.p.numel()) if i != F.i_M]
         M0, M1 = ca.SX.sym("M0"), ca.SX.sym("M1")
         ramp = M0 + (M1 - M0) * tau
-        spec = {"t": tau, "x": dae.x, "z": dae.z, "p": ca.vertcat(*rest, M0, M1, tk, hk),
+        spec = {"t": tau, "x": ca.vertcat(dae.x, work), "z": dae.z, "p": ca.vertcat(*rest, M0, M1, tk, hk),
                 "ode": ca.substitute(ode, M, ramp), "alg": ca.substitute(alg, M, ramp)}
     elif kind in ("taut", "speed"):
         M = dae.p[F.i_M]
         rest = [dae.p[i] for i in range(dae.p.numel()) if i != F.i_M]
         margin = ca.SX.sym("margin")
         extra = sub(dae.outputs["taut"]) - margin if kind == "taut" else sub(dae.outputs["a"])
-        spec = {"t": tau, "x": dae.x, "z": ca.vertcat(dae.z, M),
+        spec = {"t": tau, "x": ca.vertcat(dae.x, work), "z": ca.vertcat(dae.z, M),
                 "p": ca.vertcat(*rest, tk, hk, margin), "ode": ode, "alg": ca.vertcat(alg, extra)}
     else:
-        spec = {"t": tau, "x": dae.x, "z": dae.z, "p": ca.vertcat(dae.p, tk, hk), "ode": ode, "alg": alg}
+        spec = {"t": tau, "x": ca.vertcat(dae.x, work), "z": dae.z, "p": ca.vertcat(dae.p, tk, hk), "ode": ode,
+                "alg": alg}
     grid = [float(s) for s in np.linspace(0.0, 1.0, points + 1)]
-    opts = {"abstol": tol, "reltol": tol, "max_num_steps": 500000, "disable_internal_warnings": True}
+    # error control on x, v and W only (S and M follow from them; near x = l, where S -> 0, an
+    # absolute tolerance on S would ask for x beyond double precision), with the absolute
+    # tolerance (m, m/s, J) 100x below the relative one: at tol on both, the case above was
+    # re-simulated 4.2e-8 m off its true end, with these 9e-9 m
+    opts = {"abstol": 1e-2 * tol, "reltol": tol, "max_num_steps": 500000, "disable_internal_warnings": True,
+            "suppress_algebraic": True}
     return ca.integrator(f"verify_{case}_{kind}_{points}", "idas", spec, 0.0, grid, opts)
 
 
@@ -150,8 +166,9 @@ def verify(pr, sol: Solution, substeps: int = VERIFY_SUBSTEPS) -> dict:
         p = np.asarray(pr.model.p_vector(dict(pr.values, M=float(M_start)), arc.mode), float)
         S0 = float(explicit(t0, x_start, p)[1])
         shift = (lambda z: z + 1.0 + np.abs(z)) if offset else (lambda z: z)  # noqa: E731
+        x_w = np.append(x_start, 0.0)  # and the work W from 0 (see _integrator)
         if kind == "linear":
-            res = I(x_start, shift(S0), np.concatenate([np.delete(p, i_M), [M_val[0], M_val[1], t0, dur]]))
+            res = I(x_w, shift(S0), np.concatenate([np.delete(p, i_M), [M_val[0], M_val[1], t0, dur]]))
             M = M_val[0] + (M_val[1] - M_val[0]) * np.linspace(0.0, 1.0, pts + 1)
         elif arc.algebraic_control:
             # consistent torque: S/ms (taut) or a (speed) is affine in M
@@ -161,12 +178,12 @@ def verify(pr, sol: Solution, substeps: int = VERIFY_SUBSTEPS) -> dict:
             e1 = explicit(t0, x_start, p_full(pr, 1.0, arc.mode)[:, 0])
             M_c = (goal - e0[row]) / (e1[row] - e0[row])
             S_c = e0[1] + M_c * (e1[1] - e0[1])
-            res = I(x_start, shift(np.array([S_c, M_c])), np.concatenate([np.delete(p, i_M), [t0, dur, pr.margin]]))
+            res = I(x_w, shift(np.array([S_c, M_c])), np.concatenate([np.delete(p, i_M), [t0, dur, pr.margin]]))
             M = res[1][1]
         else:
-            res = I(x_start, shift(S0), np.concatenate([p, [t0, dur]]))
+            res = I(x_w, shift(S0), np.concatenate([p, [t0, dur]]))
             M = np.full(pts + 1, float(M_val))
-        return t0 + dur * np.linspace(0.0, 1.0, pts + 1), res[0], M
+        return t0 + dur * np.linspace(0.0, 1.0, pts + 1), res[0][:2], M
 
     try:
         with captured_stderr():    # SUNDIALS' messages (of spans retried at a looser tolerance)

@@ -44,12 +44,14 @@ freely); with 10 intervals per arc T is right to ~1e-9 relative.
 
 Verification: the optimal control -- the piecewise-constant, linear or bound torque, and on
 boundary arcs the feedback that holds the constraint active -- is re-simulated with IDAS
-(rtol = atol = 1e-13, relaxed step by step to 1e-10 only if IDAS fails) from the initial
-state, restarted at every torque step.  The result reports ``x_error``, ``v_error`` and the
+(rtol = 1e-13, atol = 1e-15, relaxed step by step to rtol 1e-10 only if IDAS fails) from the
+initial state, restarted at every torque step, with the work of the torque as a third state
+(see :mod:`winchocp.ocp_verify`).  The result reports ``x_error``, ``v_error`` and the
 largest path violation on a grid of 8 sub-steps per interval.  The hoist is open-loop
 unstable (the gravity torque falls as rope is wound: errors grow like exp(sqrt(g rho /
-(m + Mb/2)) t) in case 1), so long fixed T (case 1 effort at T = 15: x 1e4 amplification)
-limit what any re-simulation can confirm; the default T per case keep it well below.
+(m + Mb/2)) t) in case 1), so long fixed T limit what any re-simulation can confirm: case 1
+``effort`` at T = 15 s amplifies by ~5e3, and its re-simulation ends 9e-9 m from the true
+end of the replayed control (4.4e-8 m off target, against state_tol 1e-7).
 
 Infeasible requests raise :class:`~winchocp.errors.InfeasibleError` with the reason: a
 torque bound at or below the holding torque, a ``T`` shorter than the minimum time, a
