@@ -91,6 +91,34 @@ def test_stderr_is_restored_after_threads():
     assert out.stdout.strip() == "True" and "STILL-ON-STDERR" in out.stderr
 
 
+def test_child_forked_during_a_redirection_gets_the_real_stderr():
+    """A worker forked while another thread had fd 2 redirected kept it pointing into the
+    parent's sink (a review)."""
+    import threading
+
+    from winchocp.integrators import captured_stderr
+
+    if not os.path.exists("/proc/self/fd/2") or not hasattr(os, "fork"):
+        pytest.skip("needs /proc and fork")
+    real = os.readlink("/proc/self/fd/2")
+    inside, release = threading.Event(), threading.Event()
+
+    def hold():
+        with captured_stderr():
+            inside.set()
+            release.wait(10)
+    t = threading.Thread(target=hold)
+    t.start()
+    assert inside.wait(10)
+    pid = os.fork()
+    if pid == 0:  # the child: report and leave at once
+        os._exit(0 if os.readlink("/proc/self/fd/2") == real else 3)
+    _, status = os.waitpid(pid, 0)
+    release.set()
+    t.join()
+    assert os.WEXITSTATUS(status) == 0 and os.readlink("/proc/self/fd/2") == real
+
+
 def test_optimal_result_pickles_with_its_sampler():
     res = winchocp.optimize("ex1", "time", intervals=12, refine=False, verify_result=False)
     back = pickle.loads(pickle.dumps(res))
@@ -100,9 +128,13 @@ def test_optimal_result_pickles_with_its_sampler():
     assert back.T == res.T and not back.t.flags.writeable
 
 
-def test_registered_model_unpickles_as_itself():
+def test_registered_model_unpickles_as_itself_and_copies_apart():
+    import copy
+
     m = winchocp.get_model("ex3")
     assert pickle.loads(pickle.dumps(m)) is m
+    for duplicate in (copy.copy(m), copy.deepcopy(m)):  # a copy to change is not the shared case
+        assert duplicate is not m and type(duplicate) is type(m) and duplicate.dae({}) is not m.dae({})
     own = Circumferential()
     own.dae({})
     copy = pickle.loads(pickle.dumps(own))

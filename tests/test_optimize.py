@@ -512,6 +512,8 @@ def test_model_options_reach_the_transcription():
 
 
 def test_requests_beyond_the_transcriptions_reach_are_named():
+    from winchocp.ocp_problem import check_request
+
     """Found by an audit: a start paying out too fast was blamed on Mmax "stalling at x0";
     a T or v_max beyond the longest phase (1e4 s) was accepted and IPOPT then failed."""
     # from x0 = 0.1 m at 5 m/s downwards, full torque decelerates at most
@@ -519,9 +521,18 @@ def test_requests_beyond_the_transcriptions_reach_are_named():
     with pytest.raises(InfeasibleError) as info:
         optimize("ex1", "time", params={"x0": 0.1, "v0": -5.0})
     assert info.value.name == "v0" and "run off the drum" in str(info.value)
+    # but a full torque that turns a slow payout around and then stalls is Mmax's fault
+    # (case 4 between its holding torque 19.1 and its threshold 40.25 N m; a review)
+    with pytest.raises(InfeasibleError) as info:
+        optimize("ex4", "time", params={"x0": 0.5, "v0": -0.01, "Mmax": 25.4668})
+    assert info.value.name == "Mmax" and "stalls" in str(info.value)
     with pytest.raises(ParameterError) as info:
         optimize("ex1", "effort", params={"T": 1e6})
     assert info.value.name == "T" and "10000" in str(info.value)
+    # each phase may last 1e4 s: case 2 (two phases) takes a T up to 2e4 s
+    check_request("ex2", "effort", {"T": 12000.0})
+    with pytest.raises(ParameterError, match="20000"):
+        check_request("ex2", "effort", {"T": 25000.0})
     with pytest.raises(InfeasibleError) as info:      # 20 m at 1e-6 m/s: 2e7 s
         optimize("ex1", "time", params={"v_max": 1e-6})
     assert info.value.name == "v_max"

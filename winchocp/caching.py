@@ -67,9 +67,14 @@ def clear_caches() -> None:
 
 
 def cleared_with_the_others(function):
-    """Decorator for an ``functools.lru_cache`` function: :func:`clear_caches` clears it too."""
+    """Decorator for a ``functools.lru_cache`` function: :func:`clear_caches` clears it too."""
     _CLEARERS.append(function.cache_clear)
     return function
+
+
+def also_clear(clear: Callable[[], None]) -> None:
+    """Have :func:`clear_caches` call ``clear()`` too (e.g. a module's dict of buffers)."""
+    _CLEARERS.append(clear)
 
 
 def cache_sizes() -> dict[str, int]:

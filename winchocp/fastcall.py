@@ -12,8 +12,11 @@ import threading
 import casadi as ca
 import numpy as np
 
+from .caching import also_clear
+
 _BUFFERS: dict[tuple, "Buffered"] = {}
 _MAX_BUFFERS = 64
+also_clear(_BUFFERS.clear)
 
 
 class Buffered:

@@ -41,6 +41,7 @@ _STDERR_SINK = None
 # fd 2 is one per process: threads take turns redirecting it (CasADi's calls hold the GIL,
 # so they would not run side by side anyway); a thread may nest its own redirections
 _STDERR_LOCK = threading.RLock()
+_SAVED_STDERR: int | None = None  # the real fd 2 while it is redirected (for a forked child)
 _MESSAGES_KEPT = 5
 
 
@@ -182,9 +183,12 @@ def _call(f: ca.Function, batch: int, x0, z0, p, method: str):
 def _new_sink_in_child() -> None:
     """A forked worker must not share the parent's sink (one file offset for all), nor
     inherit its lock held by another thread of the parent."""
-    global _STDERR_SINK, _STDERR_LOCK
+    global _STDERR_SINK, _STDERR_LOCK, _SAVED_STDERR
     _STDERR_SINK = None
     _STDERR_LOCK = threading.RLock()
+    if _SAVED_STDERR is not None:  # forked while a thread had fd 2 redirected: the real one
+        os.dup2(_SAVED_STDERR, 2)  # (the fd stays open: a redirection of this very thread ends with it)
+        _SAVED_STDERR = None
 
 
 if hasattr(os, "register_at_fork"):
@@ -194,12 +198,13 @@ if hasattr(os, "register_at_fork"):
 @contextlib.contextmanager
 def captured_stderr():
     """Keep SUNDIALS' C-level messages off the terminal; on failure, add them to the error."""
-    global _STDERR_SINK
+    global _STDERR_SINK, _SAVED_STDERR
     with _STDERR_LOCK:
         if _STDERR_SINK is None:
             _STDERR_SINK = tempfile.TemporaryFile()
         sink = _STDERR_SINK.fileno()
         saved = os.dup(2)
+        outer, _SAVED_STDERR = _SAVED_STDERR, (saved if _SAVED_STDERR is None else _SAVED_STDERR)
         os.dup2(sink, 2)
         try:
             yield
@@ -212,6 +217,7 @@ def captured_stderr():
         finally:
             os.dup2(saved, 2)
             os.close(saved)
+            _SAVED_STDERR = outer
             if os.lseek(sink, 0, os.SEEK_CUR):  # messages of a call that succeeded: dropped
                 _drain(sink)
 

@@ -11,6 +11,7 @@ from typing import Any, Mapping
 import casadi as ca
 import numpy as np
 
+from .caching import cleared_with_the_others
 from .models import get_model
 
 KINDS = ("free", "linear", "upper", "lower", "taut", "speed")
@@ -115,6 +116,7 @@ class DaeFunctions:
         return ca.vertcat(*rows)
 
 
+@cleared_with_the_others
 @lru_cache(maxsize=None)
 def dae_functions(case: str, option_key: tuple) -> DaeFunctions:
     model = get_model(case)
@@ -126,6 +128,7 @@ def dae_functions(case: str, option_key: tuple) -> DaeFunctions:
 # ---------------------------------------------------------------------------------------
 
 
+@cleared_with_the_others
 @lru_cache(maxsize=None)
 def interval_function(case: str, option_key: tuple, degree: int, mode: int) -> ca.Function:
     """The equations of one collocation interval as an SX function (mapped over a mesh).

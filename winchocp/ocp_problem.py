@@ -44,8 +44,7 @@ OCP_PARAMETERS = {
     "Mmax": ("N m", DEFAULT_MMAX, "torque bound, |M| <= Mmax",
              _number("Mmax", 0.0, True, "a number with 0 < Mmax < 1e100 N m", high=1e100)),
     "T": ("s", None, "final time of objectives effort and peak (default per case)",
-          _number("T", 0.0, True, f"a number with 0 < T <= {MAX_DURATION:g} s (the longest phase "
-                  "the transcription allows)", high=MAX_DURATION * (1 + 1e-15))),
+          _number("T", 0.0, True, "a finite number > 0 s")),
     "target": ("m", None, "final wound length x(T) (default l, the whole rope)",
                _number("target", allowed="a finite number in [0, l] m")),
     "taut_margin": ("N/kg", 0.0, "path constraint S/ms >= taut_margin (tension per hanging mass)",
@@ -159,7 +158,8 @@ def _check_reachable(model, values, options, Mmax: float, target: float) -> None
     top = max(float(run.x.max()), max((e.x for e in run.events), default=-math.inf))
     falls = (run.event("stalled") is not None or run.status == "rope_unwound"
              or (run.status == "t_end" and run.v[-1] <= 0.0))
-    if top < target and falls and run.status == "rope_unwound" and values["v0"] < 0.0:
+    never_turned = run.event("stalled") is None and top <= values["x0"]  # v < 0 all the way down
+    if top < target and falls and run.status == "rope_unwound" and values["v0"] < 0.0 and never_turned:
         raise InfeasibleError("v0", f"v0 = {values['v0']:g} m/s pays the rope out faster than Mmax = "
                               f"{Mmax:g} N m can stop it: held from the start, full torque still lets "
                               f"the rope run off the drum (x reaches 0 at t = {run.t_final:.6g} s)")
@@ -187,6 +187,25 @@ def _check_no_crossing(model, values, options, Mmax: float, xs: float) -> None:
                               f"before a torque of {Mmax:g} N m can stop it, so the hoist would cross "
                               "it and come back; optimize models at most one crossing (ground, then "
                               "hanging, or back): start slower or farther from l - h")
+
+
+def _check_durations(T: float | None, v_max: float | None, distance: float, phases: int) -> None:
+    """A hoist the transcription cannot hold (each phase lasts at most MAX_DURATION), and a
+    T shorter than the distance takes at v_max, are refused by name."""
+    longest = phases * MAX_DURATION
+    if T is not None and T > longest:
+        raise ParameterError("T", f"{T:g} s is longer than the transcription allows ({phases} phase(s) of at "
+                             f"most {MAX_DURATION:g} s)", f"0 < T <= {longest:g} s")
+    if v_max is None:
+        return
+    at_least = distance / v_max  # no faster than v_max: the hoist lasts at least this long
+    if at_least > longest:
+        raise InfeasibleError("v_max", f"at v_max = {v_max:g} m/s the {distance:g} m to the target take at "
+                              f"least {at_least:.6g} s, beyond the longest hoist the transcription allows "
+                              f"({phases} phase(s) of at most {MAX_DURATION:g} s)")
+    if T is not None and at_least > T:
+        raise InfeasibleError("T", f"T = {T:g} s is shorter than the {at_least:.6g} s that the {distance:g} m "
+                              f"to the target take at v_max = {v_max:g} m/s")
 
 
 def _setup(case, objective, params, bounds) -> Problem:
@@ -234,15 +253,6 @@ def _setup(case, objective, params, bounds) -> Problem:
     if v_max is not None and abs(v0) > v_max:
         raise InfeasibleError("v_max", f"the initial speed |v0| = {abs(v0):g} m/s exceeds "
                               f"v_max = {v_max:g} m/s")
-    if v_max is not None:  # no faster than v_max: the hoist lasts at least distance / v_max
-        at_least = abs(target - x0) / v_max
-        if at_least > MAX_DURATION:
-            raise InfeasibleError("v_max", f"at v_max = {v_max:g} m/s the {abs(target - x0):g} m to the "
-                                  f"target take at least {at_least:.6g} s, beyond the longest phase "
-                                  f"the transcription allows ({MAX_DURATION:g} s)")
-        if T is not None and at_least > T:
-            raise InfeasibleError("T", f"T = {T:g} s is shorter than the {at_least:.6g} s that the "
-                                  f"{abs(target - x0):g} m to the target take at v_max = {v_max:g} m/s")
     mode0 = dae.initial_mode(values, x0, v0, lambda: target - x0)
     M_hold = _holding_torque(model, dae, values, mode0, x0)
     if target > x0 and v0 <= 0.0 and Mmax <= M_hold * (1 + 1e-12):   # round-off of m g r
@@ -280,6 +290,7 @@ def _setup(case, objective, params, bounds) -> Problem:
             modes.append(0)
         if v0 != 0.0 and len(modes) == 1:
             _check_no_crossing(model, values, options, Mmax, xs)
+    _check_durations(T, v_max, abs(target - x0), len(modes))
     return Problem(case=model.name, model=model, objective=objective, values=values,
                    options=options, option_key=model.option_key(options), Mmax=Mmax, T=T,
                    target=target, margin=margin, v_max=v_max, dM_max=dM_max, modes=tuple(modes),

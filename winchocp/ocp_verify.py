@@ -93,6 +93,7 @@ def _integrator(case: str, option_key: tuple, kind: str, points: int, tol: float
     return ca.integrator(f"verify_{case}_{kind}_{points}", "idas", spec, 0.0, grid, opts)
 
 
+@cleared_with_the_others
 @lru_cache(maxsize=None)
 def _explicit(case: str, option_key: tuple):
     """(t, x, p) -> [taut; S; guard; d guard/dx (2); a] with S eliminated."""

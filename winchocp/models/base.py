@@ -273,6 +273,20 @@ class Model:
             return get_model, (self.name,)
         return object.__reduce_ex__(self, protocol)
 
+    def __copy__(self):
+        """A distinct instance (copying a registered case must not hand back the shared one)."""
+        new = object.__new__(type(self))
+        new.__dict__.update(self.__getstate__())
+        return new
+
+    def __deepcopy__(self, memo):
+        import copy
+
+        new = object.__new__(type(self))
+        memo[id(self)] = new
+        new.__dict__.update(copy.deepcopy(self.__getstate__(), memo))
+        return new
+
     def __getstate__(self) -> dict:
         """Pickle without what is built on first use (the DAEs: CasADi SX cannot be pickled;
         cached properties, e.g. the events' guard lambdas), so that results holding their
