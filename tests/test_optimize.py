@@ -554,3 +554,25 @@ def test_failed_first_solve_without_a_minimum_time_is_explained(monkeypatch):
     pr = _setup("ex1", "effort", {"T": 8.0}, None)
     opt._explain_failure(pr, SimpleNamespace(status="Infeasible_Problem_Detected"), 100, 3, log)
     assert "IPOPT found no feasible point" in log.message
+
+
+def test_a_close_re_solve_restarts_the_arc_structure(monkeypatch):
+    """A re-solve within 10 % of an earlier call's numbers starts from that call's
+    arc-structured NLP (the uniform solve took 2/3 of a time-optimal re-solve); it is kept
+    only if its solution shows the same structure, else the full method runs."""
+    optimize("ex1", "time", params={"Mmax": 80.0})
+    again = optimize("ex1", "time", params={"Mmax": 78.0})
+    assert again.history[0]["stage"] == "warm restart" and again.mesh.first_intervals == 100
+    T_ref, ts_ref = reference_time(78.0)
+    assert again.status == "optimal" and abs(again.T - T_ref) / T_ref < 1e-9
+    assert abs(again.switching_times[0] - ts_ref) < 1e-6
+    far = optimize("ex1", "time", params={"Mmax": 65.0})              # 17 % away: from scratch
+    assert far.history[0]["stage"] == "uniform"
+    assert abs(far.T - reference_time(65.0)[0]) / far.T < 1e-9
+    # a structure that moved with the numbers is read afresh
+    opt = importlib.import_module("winchocp.optimize")
+    pr = opt._setup("ex1", "time", {"Mmax": 66.0}, None)
+    key = (pr.case, pr.option_key, pr.objective, "constant", 100, 3, pr.modes)
+    assert opt._warm_structured_solve(pr, key, 3, 100, opt._Log()) is not None  # (the entry is there)
+    monkeypatch.setattr(opt, "_structure", lambda pr, sol, degree: [(0, "free", 0.0, 1.0, 1)])
+    assert opt._warm_structured_solve(pr, key, 3, 100, opt._Log()) is None

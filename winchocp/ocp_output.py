@@ -39,7 +39,8 @@ def _result(cls, pr, tr, sol, degree, refinements, iterations, wall, ipopt_s, ve
     mode_sw = tuple(float(arcs[i][3]) for i in range(len(arcs) - 1) if arcs[i][1] != arcs[i + 1][1])
     status = "optimal" if sol.status == "Solve_Succeeded" and converged else sol.status
     total = int(sum(a.arc.intervals for a in sol.arcs))
-    first = next((h["intervals"] for h in history if h["stage"] == "uniform"), total)
+    first = next((h.get("first_intervals", h["intervals"]) for h in history
+                  if h["stage"] in ("uniform", "warm restart")), total)
     mesh = MeshInfo(intervals=total, degree=int(degree), refinements=int(refinements),
                     first_intervals=int(first))
     params = {k: float(val) for k, val in pr.values.items() if k != "M"}

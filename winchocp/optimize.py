@@ -67,6 +67,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from .caching import BoundedCache
 from .collocation import transcription
 from .ocp_output import _result
 from .ocp_parts import Arc, ArcSolution, Solution
@@ -241,8 +242,11 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     Every NLP is built once per case, option set and mesh and kept: a later call restarts
     IPOPT from its last solution when the numbers changed by less than 10 % (a re-solve), so
     its answer agrees with a fresh process's within the tolerances above, not bit for bit;
-    an identical repeated call returns the identical result (no IPOPT iteration).
-    ``winchocp.collocation.clear_cache()`` forgets them.
+    an identical repeated call returns the identical result (no IPOPT iteration).  Such a
+    re-solve with ``refine`` starts from the earlier call's arc-structured NLP, skipping the
+    uniform mesh (``history`` then begins with ``warm restart``), when its solution keeps
+    that arc structure; otherwise the whole method runs.  ``winchocp.clear_caches()``
+    forgets them.
     """
     from .results.optimal import OptimalResult
 
@@ -266,10 +270,16 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     if pr.T is not None:
         _check_final_time(pr, int(intervals), degree)
     log = _Log()
-    best = _first_solve(pr, int(intervals), degree, CONTROL_KINDS[control], log)
+    warm_key = (pr.case, pr.option_key, pr.objective, control, int(intervals), degree, pr.modes)
+    best = _warm_structured_solve(pr, warm_key, degree, int(intervals), log) if refine and pr.dM_max is None else None
+    if best is None:
+        best = _first_solve(pr, int(intervals), degree, CONTROL_KINDS[control], log)
+        if refine and best[1].success:
+            best = _structured_solve(pr, best, degree, control, log)
+            if pr.dM_max is None and best[1].success and any(a.arc.kind not in INTERIOR_KINDS for a in best[1].arcs):
+                _WARM.put(warm_key, best)
     ver, converged, refinements = None, not refine, 0
     if refine and best[1].success:
-        best = _structured_solve(pr, best, degree, control, log)
         best, ver, converged, refinements = _refine(pr, best, degree, tol, state_tol, path_tol,
                                                     max_refinements, max_intervals, verify_result, log)
     tr_f, sol_f, _ = best
@@ -321,6 +331,37 @@ class _Log:
         self.history.append(dict(stage=stage, intervals=sum(a.intervals for a in mesh),
                                  objective=sol.objective, status=sol.status,
                                  iterations=sol.iterations, ipopt_s=sol.solve_s, **extra))
+
+
+#: the arc-structured solve of recent calls, by case, options, objective, control, first
+#: mesh and phases: a call whose numbers are close to one of them starts there
+_WARM = BoundedCache("warm-start structures", 32)
+
+
+def _warm_structured_solve(pr: Problem, key: tuple, degree: int, intervals: int, log: _Log) -> tuple | None:
+    """Steps 1-3 at once for a re-solve: the arc-structured NLP of an earlier call whose
+    numbers differ by at most 10 % (:data:`~winchocp.collocation.RESTART_CHANGE`), restarted
+    from its solution.  Kept only if it succeeds and its solution shows the same arc
+    structure (else None: the full method runs, from the uniform mesh).  This skips the
+    uniform solve, which took 2/3 of a time-optimal re-solve of case 1."""
+    entry = _WARM.get(key)
+    if entry is None:
+        return None
+    tr0, sol0, fracs0 = entry
+    if tr0.restart_point(pr.prob()) is None:
+        return None
+    arcs = [a.arc for a in sol0.arcs]
+    tr, sol = _solve(pr, arcs, fracs0, solution_guess(sol0, tr0.tau), [a.duration for a in sol0.arcs], degree,
+                     warm=sol0)
+    if not sol.success:
+        return None
+    struct = _simplify(_structure(pr, sol, degree))
+    same = [(a.mode, "free" if a.kind in INTERIOR_KINDS else a.kind) for a in arcs]
+    if struct is None or [(m, k) for m, k, *_ in struct] != same:
+        return None  # the structure moved with the numbers: read it afresh
+    log.record("warm restart", arcs, sol, first_intervals=intervals, arcs=[(a.kind, a.mode) for a in arcs])
+    _WARM.put(key, (tr, sol, fracs0))
+    return tr, sol, fracs0
 
 
 def _first_solve(pr: Problem, intervals: int, degree: int, kind: str, log: _Log) -> tuple:
