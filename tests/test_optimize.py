@@ -576,3 +576,11 @@ def test_a_close_re_solve_restarts_the_arc_structure(monkeypatch):
     assert opt._warm_structured_solve(pr, key, 3, 100, opt._Log()) is not None  # (the entry is there)
     monkeypatch.setattr(opt, "_structure", lambda pr, sol, degree: [(0, "free", 0.0, 1.0, 1)])
     assert opt._warm_structured_solve(pr, key, 3, 100, opt._Log()) is None
+    monkeypatch.undo()
+    # a bang or boundary arc keeps its kind in the old NLP even where it vanishes: the speed
+    # arc of v_max = 12.6 m/s shrank to 5 us at 13.5 m/s (the peak speed is 12.89 m/s) and
+    # was kept, with a second switching time (a review); the full method decides instead
+    optimize("ex1", "time", params={"v_max": 12.6})
+    loose = optimize("ex1", "time", params={"v_max": 13.5})
+    assert loose.history[0]["stage"] == "uniform" and [a[0] for a in loose.arcs] == ["upper", "taut"]
+    assert abs(loose.switching_times[0] - reference_time()[1]) < 1e-6

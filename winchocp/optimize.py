@@ -359,6 +359,12 @@ def _warm_structured_solve(pr: Problem, key: tuple, degree: int, intervals: int,
     same = [(a.mode, "free" if a.kind in INTERIOR_KINDS else a.kind) for a in arcs]
     if struct is None or [(m, k) for m, k, *_ in struct] != same:
         return None  # the structure moved with the numbers: read it afresh
+    # a bang or boundary arc keeps its kind by construction: one that shrank below a tenth of
+    # a first-mesh interval is vanishing (v_max 12.6 -> 13.5 for case 1 kept a 5 us speed
+    # arc at v = 12.89 m/s; a review), and the full method decides
+    T = sum(a.duration for a in sol.arcs)
+    if any(a.arc.kind not in INTERIOR_KINDS and a.duration < 0.1 * T / intervals for a in sol.arcs):
+        return None
     log.record("warm restart", arcs, sol, first_intervals=intervals, arcs=[(a.kind, a.mode) for a in arcs])
     _WARM.put(key, (tr, sol, fracs0))
     return tr, sol, fracs0
