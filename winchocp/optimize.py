@@ -228,8 +228,8 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     ``refine`` (default): detect the arc structure, re-solve with the switching times as
     unknowns and refine the arc meshes (doubled, or for ``effort`` with piecewise-constant
     torques to the size predicted by the error functional; interior arcs equidistributed
-    for the torque's variation) until the objective has converged to ``tol`` -- a relative (dimensionless)
-    error estimated from two meshes and the expected order (or the calibrated functional,
+    for the torque's variation) until the objective has converged to ``tol`` -- a relative
+    (dimensionless) error estimated from two meshes and the expected order (or the calibrated functional,
     see the module doc); default :data:`TOL` = 1e-7, or
     :data:`TOL_CONSTANT` = 1e-5 while an interior arc is piecewise constant (its objective
     converges at O(h^2)) -- and the IDAS re-simulation meets ``state_tol`` (m and m/s,
