@@ -20,6 +20,12 @@ Side by side in one process, interleaved (A B C D, A B C D, ...), median of the 
    measured alongside, since shared machines rarely give two free cores.
 3. per-run cost against the number of output points: ``n_points`` 100, 400, 1600.
 
+After section 1, what CasADi's timing of every integrator callback costs on this machine:
+CasADi wraps each callback (right-hand side, Jacobian) in two calls of the C library's
+clock(), a system call, whatever ``record_time`` says; clock() is timed here through
+ctypes and multiplied by the callbacks SUNDIALS counted.  Information only: the target is
+measured on the whole run.
+
 The result is the time ratio (scipy time / winchocp time; > 1 means winchocp is faster).
 Absolute times are shown for information only.  Integrator statistics: steps and right-hand
 side evaluations from ``Trajectory.stats`` (single runs; a mapped batch call reports none),
@@ -189,6 +195,30 @@ def two_core_speedup(n: int = 2_000_000, repeats: int = 3) -> float:
 
 
 
+def clock_call_cost(n: int = 20_000, repeats: int = 5) -> float:
+    """Seconds one call of the C library's clock() costs on this machine: through ctypes,
+    less a ctypes call of labs() (best of ``repeats``).  CasADi times every callback of an
+    integrator with two clock() calls (FStats::tic/toc in OracleFunction::calc_function,
+    whatever record_time says); clock() reads CLOCK_PROCESS_CPUTIME_ID, a system call that the
+    vDSO does not serve."""
+    import ctypes
+    import ctypes.util
+    libc = ctypes.CDLL(ctypes.util.find_library("c"))
+    libc.clock.restype, libc.labs.restype = ctypes.c_long, ctypes.c_long
+    clock, labs = libc.clock, libc.labs
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            clock()
+        t1 = time.perf_counter()
+        for _ in range(n):
+            labs(-1)
+        t2 = time.perf_counter()
+        best = min(best, ((t1 - t0) - (t2 - t1)) / n)
+    return max(best, 0.0)
+
+
 def interleaved(contenders: dict, repeats: int) -> dict:
     """Median wall time of each callable, timed A B C, A B C, ... ."""
     times = {k: [] for k in contenders}
@@ -212,7 +242,7 @@ def bench_cases(lines, repeats):
                  f"atol {REF_ATOL:g}, not timed)")
     lines.append(f"{'case':4} {'method':7} {'status':12} {'t_final/s':>16} {'|dt|/s':>9} {'|dv|':>9} "
                  f"{'steps':>6} {'rhs':>7} {'jac/lu':>7} {'ms/run':>9}  (ms: information only)")
-    summary = []
+    summary, runs_stats = [], {}
     for case in ("ex1", "ex2", "ex3", "ex4"):
         model = get_model(case)
         values, options = model.resolve({})
@@ -255,6 +285,7 @@ def bench_cases(lines, repeats):
                      f", max |dt| vs reference {dt_ev:.1e} s; agreement tolerance {tol:g} s "
                      f"(v: {10 * tol:g} m/s)")
         summary.append((case, med, ok_all and names_ok))
+        runs_stats[case] = {m: tr.stats for m, tr in ours.items()}
         lines.append("")
     lines.append(f"{'case':4} {'LSODA/idas':>11} {'LSODA/cvodes':>13} {'Radau/idas':>11} "
                  f"{'Radau/cvodes':>13} {'idas/cvodes':>12}  answers")
@@ -265,6 +296,21 @@ def bench_cases(lines, repeats):
     worst = {m: min(med["LSODA"] / med[m] for _, med, _ in summary) for m in ("idas", "cvodes")}
     lines.append("target >= 3x LSODA per run (smallest ratio over the cases): " + ", ".join(
         f"{m} {r:.2f} {'met' if r >= 3 else 'NOT met'}" for m, r in worst.items()))
+    lines.append("")
+    # what CasADi's timing of every callback costs here (information, not part of the target)
+    cost = clock_call_cost()
+    lines.append(f"CasADi's callback timer: one clock() costs {1e6 * cost:.2f} us on this machine (ctypes, "
+                 "less a labs() call); CasADi makes two per callback of an integrator")
+    lines.append(f"{'case':4} {'method':7} {'callbacks':>9} {'timer ms':>9} {'ms/run':>9} {'share':>6} "
+                 f"{'LSODA/(run - timer)':>20}  (callbacks: rhs + Jacobian evaluations of the grid "
+                 "integrations; the event location's few are not counted)")
+    for case, med, _ in summary:
+        for name in ("idas", "cvodes"):
+            st = runs_stats[case][name]
+            calls = st.rhs_evals + st.jac_evals
+            tax = 2 * calls * cost
+            lines.append(f"{case:4} {name:7} {calls:9d} {1e3 * tax:9.3f} {fmt_ms(med[name])} "
+                         f"{tax / med[name]:6.0%} {med['LSODA'] / max(med[name] - tax, 1e-12):20.2f}")
     lines.append("")
 
 
