@@ -584,3 +584,40 @@ def test_a_close_re_solve_restarts_the_arc_structure(monkeypatch):
     loose = optimize("ex1", "time", params={"v_max": 13.5})
     assert loose.history[0]["stage"] == "uniform" and [a[0] for a in loose.arcs] == ["upper", "taut"]
     assert abs(loose.switching_times[0] - reference_time()[1]) < 1e-6
+
+
+def test_a_close_effort_re_solve_simulates_no_guess(monkeypatch):
+    """A fixed-T re-solve close to an earlier one restarts the uniform NLP (and the coarse
+    minimum-time estimate that checks T) from their last solutions without simulating an
+    initial guess; it reaches the optimum a fresh solve reaches, against the independent
+    Pontryagin reference."""
+    winchocp_opt = importlib.import_module("winchocp.optimize")
+    kw = dict(control="linear", refine=False, verify_result=False)
+    optimize("ex1", "effort", params={"T": 8.0}, **kw)
+    calls = []
+    real = winchocp_opt.simulated_guess
+    monkeypatch.setattr(winchocp_opt, "simulated_guess", lambda pr: calls.append(pr.objective) or real(pr))
+    again = optimize("ex1", "effort", params={"T": 8.0, "Mmax": 78.0}, **kw)
+    assert calls == [] and again.status == "optimal"
+    J_ref, _ = reference_effort(8.0, 78.0)
+    # piecewise-linear torque on 100 uniform intervals: ~1e-6 of the optimum (the measured
+    # discretisation error is 3.6e-7)
+    assert abs(again.objective_value - J_ref) / J_ref < 2e-6
+    import winchocp
+    winchocp.clear_caches()
+    fresh = optimize("ex1", "effort", params={"T": 8.0, "Mmax": 78.0}, **kw)
+    assert calls == ["time", "effort"]  # from empty caches both guesses are simulated ...
+    # ... and the same NLP converges to the same optimum (IPOPT's tol 1e-10)
+    assert abs(fresh.objective_value - again.objective_value) / J_ref < 1e-9
+
+
+def test_the_coarse_minimum_time_estimate_is_the_uniform_time_optimum():
+    """The check of a fixed T solves the time-optimal problem on 10 uniform intervals
+    directly: the same T as optimize('time', intervals=10, refine=False), above the true
+    minimum time."""
+    opt = importlib.import_module("winchocp.optimize")
+    pr = opt._setup("ex1", "effort", {"T": 8.0, "Mmax": 75.0}, None)
+    est = opt._min_time(pr, 10, 3, refine=False)
+    ref = optimize("ex1", "time", params={"Mmax": 75.0}, intervals=10, refine=False, verify_result=False)
+    assert abs(est - ref.T) < 1e-9 * ref.T
+    assert est > reference_time(75.0)[0]

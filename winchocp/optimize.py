@@ -100,7 +100,10 @@ SEQUENCE_FROM = 200
 SEQUENCE_INTERVALS = 50
 
 
-def _solve(pr: Problem, arcs, fracs, guess: Callable, durations, degree, warm: Solution | None = None):
+def _solve(pr: Problem, arcs, fracs, guess: Callable | None, durations, degree, warm: Solution | None = None):
+    """Solve the NLP of ``arcs`` for ``pr``: not at all if it was solved for the same numbers,
+    else from its last solution if that is close, else (or if that fails) from ``guess``.
+    ``guess=None``: no guess; the solution is None unless one of the first two applies."""
     tr = transcription(pr.case, pr.option_key, pr.objective, arcs, degree, pr.dM_max is not None)
     prob = pr.prob()
     if pr.objective == "peak":
@@ -112,6 +115,8 @@ def _solve(pr: Problem, arcs, fracs, guess: Callable, durations, degree, warm: S
     t0 = time.perf_counter()
     start = tr.restart_point(prob)
     sol = tr.solve(prob, fracs, start.w, warm=start) if start is not None else None
+    if guess is None and (sol is None or not sol.success):
+        return tr, None
     if sol is None or not sol.success:   # no close previous solution: start from the guess
         sol = tr.solve(prob, fracs, tr.initial(guess, durations, fracs, prob))
     sol.solve_s = time.perf_counter() - t0
@@ -178,7 +183,12 @@ def _objective_tol(tol: float | None, sol: Solution) -> float:
 
 def _min_time(pr: Problem, intervals: int, degree: int, refine: bool = True) -> float | None:
     """Minimum final time under the same bounds (``refine=False``: of the first, uniform
-    piecewise-constant mesh, an upper estimate)."""
+    piecewise-constant mesh, an upper estimate; solved directly, as the first solve of the
+    time-optimal problem, whose checks ``pr`` has passed)."""
+    if not refine:
+        _tr, sol, _fr = _first_solve(replace(pr, objective="time", T=None), intervals, degree,
+                                     CONTROL_KINDS["constant"], _Log())
+        return sol.objective if sol.status == "Solve_Succeeded" else None  # (as status "optimal")
     extra = {k: v for k, v in (("v_max", pr.v_max), ("dM_max", pr.dM_max)) if v is not None}
     res = optimize(pr.case, "time", params=pr.model_params(target=pr.target, Mmax=pr.Mmax,
                                                             taut_margin=pr.margin, **extra),
@@ -372,7 +382,16 @@ def _warm_structured_solve(pr: Problem, key: tuple, degree: int, intervals: int,
 
 def _first_solve(pr: Problem, intervals: int, degree: int, kind: str, log: _Log) -> tuple:
     """Steps 1 and 2 of the method: the simulated guess and the solve on the uniform mesh;
-    returns (transcription, solution, mesh fractions)."""
+    returns (transcription, solution, mesh fractions).  With one phase the uniform mesh does
+    not depend on the guess, and a close re-solve restarts from the NLP's last solution
+    without simulating one (the simulations were a fifth of an ``effort`` re-solve; the
+    ``peak`` NLP takes a scale from its guess, and always gets one)."""
+    if len(pr.modes) == 1 and pr.objective != "peak":
+        arcs = [Arc(pr.modes[0], intervals, kind)]
+        tr, sol = _solve(pr, arcs, _uniform(arcs), None, None, degree)
+        if sol is not None:
+            log.record("uniform", arcs, sol)
+            return tr, sol, _uniform(arcs)
     guess = simulated_guess(pr)
     arcs, durs = _phase_split(pr, guess, intervals, kind)
     fracs = _uniform(arcs)
