@@ -6,7 +6,9 @@ piecewise-constant torque, S algebraic, S/ms >= 0 -- the same NLP written three 
 - winchocp: the uniform NLP of :mod:`winchocp.collocation` (cached, parameters and bounds
   as NLP inputs; first answer = ``optimize(refine=False)``) and the full
   :func:`~winchocp.optimize.optimize` (structure detection, switching times, refinement,
-  IDAS verification), for ``effort`` also with ``control="linear"``;
+  IDAS verification), for ``effort`` also with ``control="linear"``, and
+  ``optimize(control="linear", refine=False, verify_result=False)``: Opti's work (one
+  uniform solve of 100 intervals, no re-simulation) with a piecewise-linear torque;
 - rockit 0.6.7 ``DirectCollocation(N=100, degree=3, scheme="radau")`` (optional dependency
   ``rockit-meco``; the initial guess is given as expressions of ``ocp.t``);
 - CasADi ``Opti`` with the collocation equations written by hand.
@@ -43,6 +45,7 @@ sys.path.insert(0, str(ROOT))
 from winchocp import collocation, ocp_parts  # noqa: E402
 from winchocp.models import get_model  # noqa: E402
 from winchocp.optimize import optimize  # noqa: E402
+from winchocp.fileio import write_atomic  # noqa: E402
 
 N = 100
 DEGREE = 3
@@ -246,10 +249,17 @@ def run_winchocp(objective: str, changed: float):
     rows.append(("winchocp (uniform)", first, float(np.median(times)), res.objective_value,
                  sol.objective, "first: optimize(refine=False); re-solve: the cached NLP, "
                  "median of %d, primal-dual warm start" % REPEAT))
-    variants = [("winchocp optimize()", {})]
+    full_note = "full method (structure, refinement, IDAS verification)"
+    variants = [("winchocp optimize()", {}, full_note)]
     if objective == "effort":
-        variants.append(("winchocp ... linear M", {"control": "linear"}))
-    for name, kw in variants:
+        variants.append(("winchocp ... linear M", {"control": "linear"}, full_note))
+        # the same mesh and work as Opti's (one uniform solve, no re-simulation), with the
+        # torque piecewise linear instead of piecewise constant
+        variants.append(("winchocp linear, uniform", {"control": "linear", "refine": False,
+                                                      "verify_result": False},
+                         "optimize(control='linear', refine=False, verify_result=False): one "
+                         "uniform solve, no re-simulation"))
+    for name, kw, what in variants:
         collocation.clear_cache()
         t_first, full = _timed(lambda: optimize("ex1", objective, params=params, intervals=N,
                                                 degree=DEGREE, **kw))
@@ -260,10 +270,9 @@ def run_winchocp(objective: str, changed: float):
                                                intervals=N, degree=DEGREE, **kw))
             times.append(t)
         rows.append((name, t_first, float(np.median(times)), full.objective_value,
-                     again.objective_value, "full method (structure, refinement, IDAS "
-                     "verification); re-solve: optimize() again with Mmax %g after one with "
-                     "Mmax 80 (cached NLPs restart from it), median of %d" % (changed, REPEAT),
-                     full))
+                     again.objective_value, f"{what}; re-solve: optimize() again with Mmax "
+                     f"{changed:g} after one with Mmax 80 (cached NLPs restart from it), median of "
+                     f"{REPEAT}", full))
     return rows
 
 
@@ -428,7 +437,7 @@ def main(argv=None) -> int:
     out["derivative_paths"] = dp
     res_dir = Path(__file__).resolve().parent / "results"
     res_dir.mkdir(exist_ok=True)
-    (res_dir / "bench_optimize.json").write_text(json.dumps(out, indent=2, default=float) + "\n")
+    write_atomic(res_dir / "bench_optimize.json", json.dumps(out, indent=2, default=float) + "\n")
     return 0
 
 
