@@ -621,3 +621,30 @@ def test_the_coarse_minimum_time_estimate_is_the_uniform_time_optimum():
     ref = optimize("ex1", "time", params={"Mmax": 75.0}, intervals=10, refine=False, verify_result=False)
     assert abs(est - ref.T) < 1e-9 * ref.T
     assert est > reference_time(75.0)[0]
+
+
+def test_a_failed_restart_is_not_tried_twice(monkeypatch):
+    """Where the restart from a close solution fails, the solve starts from the simulated
+    guess; the failed restart is not repeated on the way (a review: it was, for the 10-
+    interval check of T and for the effort NLP, each costing a second failed solve)."""
+    from dataclasses import replace
+
+    collocation = importlib.import_module("winchocp.collocation")
+    kw = dict(refine=False, verify_result=False)
+    optimize("ex1", "effort", params={"T": 8.0}, **kw)
+    real, calls = collocation.Transcription.solve, []
+
+    def solve(self, prob, fracs, w0, warm=None):   # every restart fails, and leaves no trace
+        calls.append((self.objective, warm is not None))
+        last = self._last
+        sol = real(self, prob, fracs, w0, warm)
+        if warm is None:
+            return sol
+        self._last = last
+        return replace(sol, success=False, status="Restoration_Failed")
+
+    monkeypatch.setattr(collocation.Transcription, "solve", solve)
+    again = optimize("ex1", "effort", params={"T": 8.0, "Mmax": 78.0}, **kw)
+    assert calls == [("time", True), ("time", False), ("effort", True), ("effort", False)]
+    J_ref, _ = reference_effort(8.0, 78.0)
+    assert again.status == "optimal" and abs(again.objective_value - J_ref) / J_ref < 2e-4

@@ -100,10 +100,12 @@ SEQUENCE_FROM = 200
 SEQUENCE_INTERVALS = 50
 
 
-def _solve(pr: Problem, arcs, fracs, guess: Callable | None, durations, degree, warm: Solution | None = None):
+def _solve(pr: Problem, arcs, fracs, guess: Callable | None, durations, degree, warm: Solution | None = None,
+           restart: bool = True):
     """Solve the NLP of ``arcs`` for ``pr``: not at all if it was solved for the same numbers,
-    else from its last solution if that is close, else (or if that fails) from ``guess``.
-    ``guess=None``: no guess; the solution is None unless one of the first two applies."""
+    else from its last solution if that is close (and ``restart``), else (or if that fails)
+    from ``guess``.  ``guess=None``: no guess; the solution is None unless one of the first
+    two applies."""
     tr = transcription(pr.case, pr.option_key, pr.objective, arcs, degree, pr.dM_max is not None)
     prob = pr.prob()
     if pr.objective == "peak":
@@ -113,7 +115,7 @@ def _solve(pr: Problem, arcs, fracs, guess: Callable | None, durations, degree, 
     if same is not None:  # solved before, numbers and mesh identical: no IPOPT iteration needed
         return tr, replace(same, iterations=0, solve_s=0.0)
     t0 = time.perf_counter()
-    start = tr.restart_point(prob)
+    start = tr.restart_point(prob) if restart else None
     sol = tr.solve(prob, fracs, start.w, warm=start) if start is not None else None
     if guess is None and (sol is None or not sol.success):
         return tr, None
@@ -386,12 +388,15 @@ def _first_solve(pr: Problem, intervals: int, degree: int, kind: str, log: _Log)
     not depend on the guess, and a close re-solve restarts from the NLP's last solution
     without simulating one (the simulations were a fifth of an ``effort`` re-solve; the
     ``peak`` NLP takes a scale from its guess, and always gets one)."""
-    if len(pr.modes) == 1 and pr.objective != "peak":
+    tried, tried_s = len(pr.modes) == 1 and pr.objective != "peak", 0.0
+    if tried:
+        t0 = time.perf_counter()
         arcs = [Arc(pr.modes[0], intervals, kind)]
         tr, sol = _solve(pr, arcs, _uniform(arcs), None, None, degree)
         if sol is not None:
             log.record("uniform", arcs, sol)
             return tr, sol, _uniform(arcs)
+        tried_s = time.perf_counter() - t0  # a failed restart: not again below (a review)
     guess = simulated_guess(pr)
     arcs, durs = _phase_split(pr, guess, intervals, kind)
     fracs = _uniform(arcs)
@@ -404,7 +409,8 @@ def _first_solve(pr: Problem, intervals: int, degree: int, kind: str, log: _Log)
         log.record("coarse", arcs_c, sol_c)
         if sol_c.success and len(arcs_c) == len(arcs):
             guess, durs = solution_guess(sol_c, tr_c.tau), [a.duration for a in sol_c.arcs]
-    tr, sol = _solve(pr, arcs, fracs, guess, durs, degree)
+    tr, sol = _solve(pr, arcs, fracs, guess, durs, degree, restart=not tried)
+    sol.solve_s += tried_s
     log.record("uniform", arcs, sol)
     if not sol.success:
         _explain_failure(pr, sol, intervals, degree, log)
