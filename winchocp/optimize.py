@@ -392,10 +392,11 @@ def _first_solve(pr: Problem, intervals: int, degree: int, kind: str, log: _Log)
     if tried:
         t0 = time.perf_counter()
         arcs = [Arc(pr.modes[0], intervals, kind)]
-        tr, sol = _solve(pr, arcs, _uniform(arcs), None, None, degree)
+        fracs = _uniform(arcs)
+        tr, sol = _solve(pr, arcs, fracs, None, None, degree)
         if sol is not None:
             log.record("uniform", arcs, sol)
-            return tr, sol, _uniform(arcs)
+            return tr, sol, fracs
         tried_s = time.perf_counter() - t0  # a failed restart: not again below (a review)
     guess = simulated_guess(pr)
     arcs, durs = _phase_split(pr, guess, intervals, kind)
