@@ -3,7 +3,7 @@
 Case 1, ``time`` and ``effort`` (T = 8 s), Mmax = 80, 100 Radau IIA intervals of degree 3,
 piecewise-constant torque, S algebraic, S/ms >= 0 -- the same NLP written three ways:
 
-- winchocp: the uniform NLP of :mod:`winchocp.collocation` (cached, parameters and bounds
+- winchocp: the uniform NLP of :mod:`winchocp.ocp.transcription` (cached, parameters and bounds
   as NLP inputs; first answer = ``optimize(refine=False)``) and the full
   :func:`~winchocp.optimize.optimize` (structure detection, switching times, refinement,
   IDAS verification), for ``effort`` also with ``control="linear"``, and
@@ -42,9 +42,9 @@ from scipy.optimize import brentq
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from winchocp import collocation, ocp_parts  # noqa: E402
+from winchocp.ocp import parts as ocp_parts, transcription as collocation  # noqa: E402
 from winchocp.models import get_model  # noqa: E402
-from winchocp.optimize import optimize  # noqa: E402
+from winchocp.ocp.driver import optimize  # noqa: E402
 from winchocp.fileio import write_atomic  # noqa: E402
 
 N = 100
@@ -228,7 +228,7 @@ def run_winchocp(objective: str, changed: float):
     """Rows of winchocp: the uniform NLP (as Opti: one solve, then a re-solve from the
     previous solution) and the full optimize() method; each re-solve is optimize() (or the
     NLP) for Mmax = ``changed`` started from the Mmax = 80 solution, like Opti's."""
-    from winchocp.optimize import _setup
+    from winchocp.ocp.driver import _setup
 
     params = {} if objective == "time" else {"T": T_EFFORT}
     rows = []
@@ -330,11 +330,11 @@ def scaling(sizes, repeat=SCALING_REPEAT):
 
 def derivative_paths(sizes):
     """One uniform 'time' NLP per mesh size and derivative path of
-    :class:`~winchocp.collocation.Transcription` (``assembled``: mapped SX derivatives of one
+    :class:`~winchocp.ocp.transcription.Transcription` (``assembled``: mapped SX derivatives of one
     interval, the default; ``sx``: the NLP expanded to SX; ``mx``: CasADi's AD of the mapped
     MX graph), solved from the simulated guess: build time, IPOPT time per iteration."""
-    from winchocp.ocp_guess import simulated_guess
-    from winchocp.optimize import _phase_split, _setup, _uniform
+    from winchocp.ocp.guess import simulated_guess
+    from winchocp.ocp.driver import _phase_split, _setup, _uniform
 
     pr = _setup("ex1", "time", None, None)
     guess = simulated_guess(pr)

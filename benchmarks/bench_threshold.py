@@ -26,8 +26,8 @@ from pathlib import Path
 import importlib
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout, as the other benchmarks
-thr = importlib.import_module("winchocp.threshold")  # the module (winchocp.threshold is also the function)
-from winchocp.simulate import simulate
+thr = importlib.import_module("winchocp.thresholds.driver")  # the module (winchocp.threshold is also the function)
+from winchocp.simulation.driver import simulate
 
 CASES = {
     "ex1": ("ex1", {}),

@@ -16,10 +16,13 @@ import numpy as np
 import pytest
 
 import winchocp
-from winchocp import caching, collocation, integrators, vectorize
+from winchocp import caching
+from winchocp.numerics import replay as vectorize
+from winchocp.ocp import transcription as collocation
+from winchocp.simulation import integrators
 from winchocp.cli.threshold_cmd import to_csv
 from winchocp.models import Circumferential
-from winchocp import threshold_kernel
+from winchocp.thresholds import kernel as threshold_kernel
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -96,7 +99,7 @@ def test_child_forked_during_a_redirection_gets_the_real_stderr():
     parent's sink (a review)."""
     import threading
 
-    from winchocp.integrators import captured_stderr
+    from winchocp.numerics import captured_stderr
 
     if not os.path.exists("/proc/self/fd/2") or not hasattr(os, "fork"):
         pytest.skip("needs /proc and fork")

@@ -513,7 +513,7 @@ def test_reproduce_unknown_only(capsys, tmp_path):
 
 
 def test_optimize_help_states_the_defaults(capsys):
-    from winchocp.ocp_problem import OCP_PARAMETERS
+    from winchocp.ocp.problem import OCP_PARAMETERS
 
     rc, out, _ = run(capsys, "optimize", "--help")
     text = " ".join(out.split())
@@ -545,7 +545,7 @@ def test_optimize_unknown_name_does_not_offer_M(capsys):
 
 
 def test_simulate_help_states_the_tolerance_ranges(capsys):
-    from winchocp.simulate import ATOL_MIN, RTOL_MIN
+    from winchocp.simulation.driver import ATOL_MIN, RTOL_MIN
 
     rc, out, _ = run(capsys, "simulate", "--help")
     text = " ".join(out.split())
@@ -568,7 +568,7 @@ def test_an_unexpected_exception_is_one_line_and_exit_1(capsys, monkeypatch):
 def test_threshold_non_convergence_is_one_line_exit_1(capsys, monkeypatch):
     """A Newton solve that does not converge is said as such (it was reported as an
     'integration failed' at a made-up t = 0)."""
-    threshold_module = importlib.import_module("winchocp.threshold")  # (the package exports the function)
+    threshold_module = importlib.import_module("winchocp.thresholds")
     from winchocp.errors import ConvergenceError
 
     def fail(*args, **kwargs):

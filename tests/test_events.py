@@ -327,7 +327,7 @@ def test_events_do_not_depend_on_the_output_resolution(case, params, n_points):
 def test_hermite_guess_is_the_first_root_of_the_cubic():
     """With several roots of the interpolant in one grid interval, the first guess is the
     earliest one (an event is the first crossing), for random cubics with three roots."""
-    from winchocp.events import hermite_root
+    from winchocp.simulation.events import hermite_root
     rng = np.random.default_rng(3)
     for _ in range(500):
         r = np.sort(rng.uniform(0.0, 1.0, 3))
@@ -367,7 +367,7 @@ def test_root_location_does_not_creep_on_a_curved_guard():
     """A guard far from linear on its bracket (a dip of -4e-9 next to a rise to 1e-4): Newton
     leaves the bracket and the secant creeps from its low end; bisection takes over, and the
     root is found, not left at the bracket's end after the last iteration."""
-    from winchocp.events import locate
+    from winchocp.simulation.events import locate
     root = 0.003
     h = lambda t: (t - root) * t * t  # noqa: E731
     dh = lambda t: 3 * t * t - 2 * root * t  # noqa: E731
@@ -387,7 +387,7 @@ def test_root_location_does_not_creep_on_a_curved_guard():
 
 def test_an_unfinished_root_search_is_a_failure():
     """Out of iterations, the bracket's far end is no crossing time: the search failed."""
-    from winchocp.events import locate
+    from winchocp.simulation.events import locate
     evaluate = lambda idx, t: (np.sin(50.0 * t) - 0.5, np.zeros_like(t), [None] * t.size)  # noqa: E731
     *_, failed = locate(evaluate, np.array([0.0]), np.array([0.02]), np.array([-0.5]),
                         np.array([np.sin(1.0) - 0.5]), np.array([0.0]), np.array([0.0]), [None],
@@ -419,7 +419,7 @@ def test_a_crossing_is_located_past_an_unconfirmed_hidden_excursion():
     """The stretch is cut at the first sign change of a stopping event; a hidden excursion
     (hint s, to be confirmed by integration) before it must not end the search."""
     from types import SimpleNamespace
-    from winchocp.simulate import _stop_column
+    from winchocp.simulation.driver import _stop_column
     events = [SimpleNamespace(action=a) for a in ("terminal", "continue", "terminal")]
     hits = [(0, 0, 0.3), (2, 1, None), (14, 2, None)]  # slack hint, drum_reversed, fully_wound
     assert _stop_column(hits, events, 400) == 14

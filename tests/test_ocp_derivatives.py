@@ -3,8 +3,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from winchocp.collocation import Transcription
-from winchocp.ocp_parts import Arc
+from winchocp.ocp.transcription import Transcription
+from winchocp.ocp.parts import Arc
 from winchocp.models import get_model
 
 

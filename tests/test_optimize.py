@@ -21,7 +21,7 @@ from scipy.linalg import expm
 from scipy.optimize import brentq
 
 from winchocp.errors import InfeasibleError, ParameterError
-from winchocp.optimize import optimize
+from winchocp.ocp.driver import optimize
 
 # paper data of case 1 (Fig. 3) and the default torque bound
 m, Mb, r, l, g, MMAX = 20.0, 10.0, 0.25, 20.0, 9.81, 80.0
@@ -158,7 +158,7 @@ def test_not_converged_is_not_optimal(capsys, monkeypatch):
     """A result that misses its stated tolerances is not called optimal (IPOPT's own status,
     converged = False, the reason in message; the CLI exits 1): degree 1 (implicit Euler)
     stalls 8e-4 below the optimum.  A failed re-simulation is reported as data."""
-    from winchocp import ocp_verify
+    from winchocp.ocp import verify as ocp_verify
     from winchocp.cli import main
 
     res = optimize("ex1", "time", degree=1)
@@ -314,7 +314,7 @@ def test_peak_case1_has_a_short_slack_limited_arc():
 
 
 def test_nlp_is_built_once_and_reused():
-    from winchocp import collocation
+    from winchocp.ocp import transcription as collocation
 
     optimize("ex1", "time", verify_result=False)
     n0 = collocation.cache_info()["entries"]
@@ -512,7 +512,7 @@ def test_model_options_reach_the_transcription():
 
 
 def test_requests_beyond_the_transcriptions_reach_are_named():
-    from winchocp.ocp_problem import check_request
+    from winchocp.ocp.problem import check_request
 
     """Found by an audit: a start paying out too fast was blamed on Mmax "stalling at x0";
     a T or v_max beyond the longest phase (1e4 s) was accepted and IPOPT then failed."""
@@ -546,9 +546,9 @@ def test_failed_first_solve_without_a_minimum_time_is_explained(monkeypatch):
     formatted None (TypeError; an audit: peak T = 8 with taut_margin = 9.8)."""
     from types import SimpleNamespace
 
-    from winchocp.ocp_problem import _setup
+    from winchocp.ocp.problem import _setup
 
-    opt = importlib.import_module("winchocp.optimize")
+    opt = importlib.import_module("winchocp.ocp.driver")
     monkeypatch.setattr(opt, "_min_time", lambda *args, **kwargs: None)
     log = SimpleNamespace(message="")
     pr = _setup("ex1", "effort", {"T": 8.0}, None)
@@ -570,7 +570,7 @@ def test_a_close_re_solve_restarts_the_arc_structure(monkeypatch):
     assert far.history[0]["stage"] == "uniform"
     assert abs(far.T - reference_time(65.0)[0]) / far.T < 1e-9
     # a structure that moved with the numbers is read afresh
-    opt = importlib.import_module("winchocp.optimize")
+    opt = importlib.import_module("winchocp.ocp.driver")
     pr = opt._setup("ex1", "time", {"Mmax": 66.0}, None)
     key = (pr.case, pr.option_key, pr.objective, "constant", 100, 3, pr.modes)
     assert opt._warm_structured_solve(pr, key, 3, 100, opt._Log()) is not None  # (the entry is there)
@@ -591,7 +591,7 @@ def test_a_close_effort_re_solve_simulates_no_guess(monkeypatch):
     minimum-time estimate that checks T) from their last solutions without simulating an
     initial guess; it reaches the optimum a fresh solve reaches, against the independent
     Pontryagin reference."""
-    winchocp_opt = importlib.import_module("winchocp.optimize")
+    winchocp_opt = importlib.import_module("winchocp.ocp.driver")
     kw = dict(control="linear", refine=False, verify_result=False)
     optimize("ex1", "effort", params={"T": 8.0}, **kw)
     calls = []
@@ -615,7 +615,7 @@ def test_the_coarse_minimum_time_estimate_is_the_uniform_time_optimum():
     """The check of a fixed T solves the time-optimal problem on 10 uniform intervals
     directly: the same T as optimize('time', intervals=10, refine=False), above the true
     minimum time."""
-    opt = importlib.import_module("winchocp.optimize")
+    opt = importlib.import_module("winchocp.ocp.driver")
     pr = opt._setup("ex1", "effort", {"T": 8.0, "Mmax": 75.0}, None)
     est = opt._min_time(pr, 10, 3, refine=False)
     ref = optimize("ex1", "time", params={"Mmax": 75.0}, intervals=10, refine=False, verify_result=False)
@@ -629,7 +629,7 @@ def test_a_failed_restart_is_not_tried_twice(monkeypatch):
     interval check of T and for the effort NLP, each costing a second failed solve)."""
     from dataclasses import replace
 
-    collocation = importlib.import_module("winchocp.collocation")
+    collocation = importlib.import_module("winchocp.ocp.transcription")
     kw = dict(refine=False, verify_result=False)
     optimize("ex1", "effort", params={"T": 8.0}, **kw)
     real, calls = collocation.Transcription.solve, []

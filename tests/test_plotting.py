@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 import winchocp
-from winchocp import plotting, plotting_optimal
+from winchocp.plotting import optimal as plotting_optimal, simulation as plotting
 
 
 def _captured(monkeypatch, module):

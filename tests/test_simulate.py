@@ -422,7 +422,7 @@ def test_overflowing_equations_fail_at_once_with_idas():
 
 
 def _child_has_fresh_sink(_) -> bool:
-    from winchocp import integrators
+    from winchocp.numerics import stderr as integrators
     return integrators._STDERR_SINK is None
 
 
@@ -432,7 +432,7 @@ def test_worker_failure_messages_equal_serial():
     messages came back mixed up.  Checked directly (a forked child starts without the
     parent's sink) and on the messages."""
     import multiprocessing
-    from winchocp import integrators
+    from winchocp.numerics import stderr as integrators
     sets = [{"M": 1e300} if k % 3 == 0 else {"M": 50.0 + k * 0.01} for k in range(128)]
     simulate("ex1", {"M": 1e300}, method="cvodes", raise_on_failure=False)
     assert integrators._STDERR_SINK is not None
@@ -450,7 +450,7 @@ def test_worker_processes_are_reused_and_replaced_when_killed():
     import os
     import signal
 
-    from winchocp import parallel
+    from winchocp.simulation import parallel
     sets = [{"M": 50.0 + k / 10} for k in range(80)]
     expected = [tr.t_final for tr in simulate_many("ex1", sets, method="cvodes")]
     assert [tr.t_final for tr in simulate_many("ex1", sets, method="cvodes", workers=2)] == expected

@@ -12,10 +12,10 @@ from scipy.special import exp1
 from winchocp.cli import main
 from winchocp.errors import InfeasibleError, IntegrationError, ParameterError
 from winchocp.models import get_model
-from winchocp.simulate import simulate
-from winchocp.threshold import threshold
-from winchocp.threshold_kernel import kernel
-from winchocp.threshold_solve import _Solve
+from winchocp.simulation.driver import simulate
+from winchocp.thresholds.driver import threshold
+from winchocp.thresholds.kernel import kernel
+from winchocp.thresholds.solve import _Solve
 
 G = 9.81
 
@@ -471,7 +471,7 @@ def test_overflowing_case_4_is_refused_without_a_traceback(capsys):
 def test_scalar_searches_end_where_doubles_cannot_resolve_the_tolerance():
     """At x ~ 1e28 the spacing of doubles is ~2e12: a fixed xtol of 1e-10 m was never reached
     and the golden-section search of static_max looped forever (case 3 with l = 1e30)."""
-    from winchocp.threshold_solve import _bisect, _golden_max
+    from winchocp.thresholds.solve import _bisect, _golden_max
 
     assert _golden_max(lambda x: -(x - 3e28) ** 2 / 1e56, 1e28, 5e28, 1e-10) == pytest.approx(0.0, abs=1e-12)
     assert _bisect(lambda x: x - 3e28, 1e28, 5e28, 1e-14) == pytest.approx(3e28, rel=1e-14)

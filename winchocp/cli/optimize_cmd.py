@@ -41,8 +41,8 @@ def run_optimize(args) -> int:
     import json
 
     from ..fileio import output_set, write_atomic
-    from ..optimize import optimize
-    from ..plotting_optimal import plot_optimal
+    from ..ocp import optimize
+    from ..plotting import plot_optimal
 
     res = optimize(args.case, args.objective, params=parse_sets(args.sets),
                    intervals=args.intervals, degree=args.degree, control=args.control)

@@ -30,10 +30,10 @@ def _key_numbers(spec, label, traj) -> dict:
 
 
 def run_reproduce(args) -> int:
-    from .. import casefiles
+    from . import casefiles
     from ..fileio import output_set, write_atomic
     from ..plotting import plot_figure
-    from ..simulate import simulate
+    from ..simulation import simulate
 
     specs = casefiles.load_all(args.cases or casefiles.default_folder())
     if args.only:
@@ -69,8 +69,8 @@ def run_reproduce(args) -> int:
 
 
 def _optimal_figure(spec, out: Path) -> dict:
-    from ..optimize import optimize
-    from ..plotting_optimal import plot_optimal
+    from ..ocp import optimize
+    from ..plotting import plot_optimal
 
     kwargs = {k: v for k, v in (("intervals", spec.intervals), ("degree", spec.degree)) if v}
     res = optimize(spec.case, objective=spec.objective, params=spec.params, **kwargs)

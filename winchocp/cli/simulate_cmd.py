@@ -32,7 +32,7 @@ def register(sub) -> None:
 
 def run_simulate(args) -> int:
     from ..fileio import output_set, write_atomic
-    from ..simulate import simulate
+    from ..simulation import simulate
 
     traj = simulate(args.case, parse_sets(args.sets), method=args.method, t_end=args.t_end,
                     rtol=args.rtol, atol=args.atol)
@@ -81,7 +81,7 @@ def case_listing() -> list[dict]:
 def _problem_defaults() -> dict:
     """The optimal-control parameters (set with --set in ``winchocp optimize``) per case."""
     from ..models import MODELS
-    from ..optimize import ocp_parameters
+    from ..ocp import ocp_parameters
 
     return {name: {"optimal_control": ocp_parameters(name)} for name in MODELS}
 

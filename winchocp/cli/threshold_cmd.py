@@ -47,7 +47,7 @@ def _add_max_torque(p) -> None:
 
 
 def run_threshold(args) -> int:
-    from ..threshold import threshold
+    from ..thresholds import threshold
 
     res = threshold(args.case, parse_sets(args.sets), max_torque=args.max_torque)
     if args.json:
@@ -80,38 +80,13 @@ def to_csv(rows: list[dict]) -> str:
     return buf.getvalue()
 
 
-def plot_sweep(rows: list[dict], case: str, param: str, path: Path, unit: str = "") -> Path:
-    """PNG: M* and the static maximum of the gravity torque against the parameter."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from ..fileio import save_figure
-
-    xs = [r[param] for r in rows]
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    ax.plot(xs, [r.get("threshold", math.nan) for r in rows], "o-", ms=3, label="threshold torque M*")
-    ax.plot(xs, [r.get("static_max", math.nan) for r in rows], "--", label=r"static max$_x$ $m_s\,g\,r$")
-    ax.plot(xs, [r.get("static_torque", math.nan) for r in rows], ":", label=r"$m_s(x_0)\,g\,r(x_0)$")
-    ax.set_xlabel(f"{param} ({unit})" if unit else param)
-    ax.set_ylabel("torque (N m)")
-    ax.set_title(f"{case}: threshold torque vs {param}")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    try:
-        return save_figure(fig, path)
-    finally:
-        plt.close(fig)
-
-
 def run_sweep(args) -> int:
     import numpy as np
 
     from ..fileio import output_set, write_atomic
     from ..models import get_model
-    from ..threshold import sweep
+    from ..plotting import plot_sweep
+    from ..thresholds import sweep
 
     if not 1 <= args.num <= MAX_SWEEP:
         raise ParameterError("--num", f"{args.num} is not a number of sweep values", f"an integer in [1, {MAX_SWEEP}]")

@@ -1,26 +1,21 @@
-"""The four cases of the paper; :func:`get_model` finds one by name or alias."""
+"""The models: the four cases of the paper as symbolic DAEs, and the contract a new drum
+follows (:class:`Model`; see ``docs/model.md``).
+
+:func:`get_model` finds a model by name or alias; :func:`register_model` adds one.
+"""
 from __future__ import annotations
 
-from ..errors import unknown_name
-from .base import DAE, EventSpec, Model, Option, Parameter, Physics, Symbols
 from .circumferential import Circumferential
+from .dae import DAE
 from .ground import Ground
+from .model import EventSpec, Model, Physics, Symbols, hanging_rope
+from .parameters import Option, Parameter, common_parameters
 from .radial import Radial
+from .registry import MODELS, get_model, register_model, unregister_model
 from .regulated import Regulated
 
-MODELS: dict[str, Model] = {m.name: m for m in (Circumferential(), Ground(), Radial(), Regulated())}
-_ALIASES = {alias: m for m in MODELS.values() for alias in (m.name, *m.aliases)}
-
-
-def get_model(case: "str | Model") -> Model:
-    """The model for a case name (``ex1``..``ex4``) or alias; a Model is returned as is."""
-    if isinstance(case, Model):
-        return case
-    key = str(case).strip().lower()
-    if key not in _ALIASES:
-        raise unknown_name("case", str(case), _ALIASES)
-    return _ALIASES[key]
-
+for _cls in (Circumferential, Ground, Radial, Regulated):
+    register_model(_cls)
 
 __all__ = ["DAE", "EventSpec", "MODELS", "Model", "Option", "Parameter", "Physics", "Symbols",
-           "get_model"]
+           "common_parameters", "get_model", "hanging_rope", "register_model", "unregister_model"]

@@ -7,7 +7,8 @@ the paper warns against, ``J eps + (dJ/dt) omega`` with ``dJ/dt = (m/l) v r^2``.
 """
 from __future__ import annotations
 
-from .base import Model, Option, Physics, common_parameters, hanging_rope
+from .model import Model, Physics, hanging_rope
+from .parameters import Option, common_parameters
 
 
 class Circumferential(Model):

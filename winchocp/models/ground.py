@@ -14,7 +14,8 @@ from __future__ import annotations
 import casadi as ca
 
 from ..errors import ParameterError
-from .base import EventSpec, Model, Option, Parameter, Physics, common_parameters
+from .model import EventSpec, Model, Physics
+from .parameters import Option, Parameter, common_parameters
 
 
 class Ground(Model):

@@ -16,7 +16,8 @@ import math
 
 import casadi as ca
 
-from .base import Model, Option, Parameter, Physics, common_parameters, hanging_rope
+from .model import Model, Physics, hanging_rope
+from .parameters import Option, Parameter, common_parameters
 
 
 class Radial(Model):

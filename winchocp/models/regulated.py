@@ -8,7 +8,8 @@ The equations depend on t explicitly.
 """
 from __future__ import annotations
 
-from .base import EventSpec, Model, Parameter, Physics, common_parameters, hanging_rope
+from .model import EventSpec, Model, Physics, hanging_rope
+from .parameters import Parameter, common_parameters
 
 
 class Regulated(Model):

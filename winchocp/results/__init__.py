@@ -1,17 +1,10 @@
-"""Result dataclasses: frozen, numpy arrays, ``status``, ``message``, ``to_dict``/``to_json``."""
+"""Result dataclasses: frozen, read-only numpy arrays, ``status``, ``message``,
+``to_dict()``/``to_json()``.  They import no solver: the solvers fill them."""
 from __future__ import annotations
 
-from importlib import import_module
-
+from .optimal import MeshInfo, OptimalResult, Verification
+from .threshold import ThresholdResult
 from .trajectory import EventRecord, SolverStats, Trajectory
 
-_LAZY = {"ThresholdResult": ".threshold", "OptimalResult": ".optimal"}
-
-
-def __getattr__(name):
-    if name in _LAZY:
-        return getattr(import_module(_LAZY[name], __name__), name)
-    raise AttributeError(name)
-
-
-__all__ = ["EventRecord", "OptimalResult", "SolverStats", "ThresholdResult", "Trajectory"]
+__all__ = ["EventRecord", "MeshInfo", "OptimalResult", "SolverStats", "ThresholdResult", "Trajectory",
+           "Verification"]

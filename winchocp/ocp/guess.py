@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import IntegrationError
-from .ocp_parts import Solution
-from .ocp_problem import Problem
+from ..errors import IntegrationError
+from .parts import Solution
+from .problem import Problem
 
 
 @dataclass
@@ -32,7 +32,7 @@ class Guess:
 
 def simulated_guess(pr: Problem) -> Guess:
     """A constant torque that reaches the target, simulated with IDAS; stretched to T."""
-    from .simulate import simulate
+    from ..simulation import simulate
 
     x0, target, l = pr.values["x0"], pr.target, pr.values["l"]
     up = target >= x0

@@ -12,7 +12,7 @@ import threading
 import casadi as ca
 import numpy as np
 
-from .caching import also_clear
+from ..caching import also_clear
 
 _BUFFERS: dict[tuple, "Buffered"] = {}
 _MAX_BUFFERS = 64

@@ -46,9 +46,9 @@ from typing import Any, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from .caching import BoundedCache
-from .ocp_derivatives import MappedCall, derivative_functions
-from .ocp_parts import OBJECTIVES, Arc, ArcSolution, Solution, dae_functions, interval_function, radau
+from ..caching import BoundedCache
+from .derivatives import MappedCall, derivative_functions
+from .parts import OBJECTIVES, Arc, ArcSolution, Solution, dae_functions, interval_function, radau
 
 #: A cached NLP restarts from its last solution when no number of the problem changed by
 #: more than this (relative); otherwise from the initial guess.

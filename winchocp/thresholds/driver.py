@@ -37,12 +37,12 @@ from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
-from . import checks
-from .errors import InfeasibleError, IntegrationError, ParameterError, unknown_name
-from .models import get_model
-from .results.threshold import ThresholdResult
-from .threshold_kernel import GRID, kernel
-from .threshold_solve import _Solve
+from .. import checks
+from ..errors import InfeasibleError, IntegrationError, ParameterError, unknown_name
+from ..models import get_model
+from ..results.threshold import ThresholdResult
+from .kernel import GRID, kernel
+from .solve import _Solve
 
 REL = 1e-6  #: relative torque offset of the two verification simulations
 
@@ -232,7 +232,7 @@ def _verify(model, values: dict, options: dict, M: float, t_est: float = math.na
     5 model spans) is extended x10, x100 unless the run below has already stalled (v crossed
     0: it oscillates about a stable equilibrium).
     """
-    from .simulate import simulate
+    from ..simulation import simulate
 
     out, notes = {}, []
     base = 2 * t_est + model.t_end if math.isfinite(t_est) else 5 * model.t_end

@@ -16,14 +16,14 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from . import checks
-from .errors import IntegrationError, ParameterError
+from .. import checks
+from ..errors import IntegrationError, ParameterError
 from .events import crossings, locate
-from .fastcall import buffered
+from ..numerics import buffered
 from .integrators import METHODS, integrator, pointwise, run_batch
-from .models import DAE, get_model
+from ..models import DAE, get_model
 from .parallel import parallel_map, worker_count
-from .results.trajectory import (ARRAY_FIELDS, EventRecord, SolverStats, Trajectory, pack_trajectories,
+from ..results.trajectory import (ARRAY_FIELDS, EventRecord, SolverStats, Trajectory, pack_trajectories,
                                  unpack_trajectories)
 
 #: smallest absolute tolerance accepted (m, m/s): far below any physical use

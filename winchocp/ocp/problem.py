@@ -13,10 +13,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .ocp_parts import OBJECTIVES, dae_functions
-from . import checks
-from .errors import InfeasibleError, ParameterError
-from .models import get_model
+from .parts import OBJECTIVES, dae_functions
+from .. import checks
+from ..errors import InfeasibleError, ParameterError
+from ..models import get_model
 
 #: Torque bound used when ``Mmax`` is not given (N m), for every case.
 DEFAULT_MMAX = 80.0
@@ -151,7 +151,7 @@ def _check_reachable(model, values, options, Mmax: float, target: float) -> None
     angle), and the largest x(t) where they do (case 4, whose acceleration also grows with
     x: a cooperative system).  Beyond the holding torque at x0 this catches a gravity torque
     that grows along the hoist (case 3's maximum, case 4's threshold)."""
-    from .simulate import simulate
+    from ..simulation import simulate
 
     run = simulate(model.name, {**values, **options, "M": Mmax}, method="cvodes",
                    t_end=4.0 * model.t_end, raise_on_failure=False)
@@ -174,7 +174,7 @@ def _check_no_crossing(model, values, options, Mmax: float, xs: float) -> None:
     An initial speed that carries the rope end across l - h before the hardest braking
     within Mmax can stop it needs the sequence there and back, which is not modelled:
     refused with the reason."""
-    from .simulate import simulate
+    from ..simulation import simulate
 
     v0 = values["v0"]
     run = simulate(model.name, {**values, **options, "M": -math.copysign(Mmax, v0)}, method="cvodes",

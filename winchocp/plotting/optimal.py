@@ -5,7 +5,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .fileio import save_figure
+from ..fileio import save_figure
+from .simulation import pyplot
 
 #: shading of the arcs by kind
 ARC_COLORS = {"taut": "tab:red", "speed": "tab:green", "upper": "tab:blue", "lower": "tab:olive"}
@@ -18,20 +19,11 @@ def _taut_label(margin: float) -> str:
     return "S = 0 arc (S/ms = 0)" if margin == 0 else f"taut arc (S/ms = taut_margin = {margin:g} N/kg)"
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def plot_optimal(result, path, samples: int = 600) -> Path:
     """Four panels against t -- torque M, wound length x, speed v, tension S (with S/ms) --
     the boundary arcs of the taut-rope constraint shaded, switching times marked.  Returns
     the path of the PNG written."""
-    plt = _pyplot()
+    plt = pyplot()
     T = result.T
     tf = np.linspace(0.0, T, samples)
     x, v, S, taut = (result.sample(n, tf) for n in ("x", "v", "S", "taut"))

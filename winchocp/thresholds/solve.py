@@ -8,9 +8,9 @@ import math
 
 import numpy as np
 
-from .errors import ConvergenceError, InfeasibleError, IntegrationError
-from .integrators import captured_stderr
-from .threshold_kernel import _Kernel
+from ..errors import ConvergenceError, InfeasibleError, IntegrationError
+from ..numerics import captured_stderr
+from .kernel import _Kernel
 
 #: how to widen the search range, added to the messages that reach its end
 WIDER = "; max_torque (--max-torque) widens the search range"

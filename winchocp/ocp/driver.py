@@ -67,19 +67,19 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from .caching import BoundedCache
-from .collocation import transcription
-from .ocp_output import _result
-from .ocp_parts import Arc, ArcSolution, Solution
-from .ocp_problem import (DEFAULT_MMAX, DEFAULT_T, OBJECTIVES, OCP_PARAMETERS, Problem, _setup,
+from ..caching import BoundedCache
+from .transcription import transcription
+from .output import _result
+from .parts import Arc, ArcSolution, Solution
+from .problem import (DEFAULT_MMAX, DEFAULT_T, OBJECTIVES, OCP_PARAMETERS, Problem, _setup,
                           default_T, ocp_parameters)
-from .ocp_arcs import (CONTROL_KINDS, INTERIOR_KINDS, _arcs_from_structure, _bang_bang_junctions,
+from .structure import (CONTROL_KINDS, INTERIOR_KINDS, _arcs_from_structure, _bang_bang_junctions,
                        _equidistributed, _simplify, _structure, _uniform, _with_final_bang,
                        _with_taut_junctions, projection_error)
-from .ocp_guess import Guess, simulated_guess, solution_guess
-from .ocp_verify import verify
-from . import checks
-from .errors import InfeasibleError, ParameterError
+from .guess import Guess, simulated_guess, solution_guess
+from .verify import verify
+from .. import checks
+from ..errors import InfeasibleError, ParameterError
 
 __all__ = ["DEFAULT_MMAX", "DEFAULT_T", "OBJECTIVES", "OCP_PARAMETERS", "default_T", "ocp_parameters",
            "optimize", "verify"]
@@ -260,7 +260,7 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     that arc structure; otherwise the whole method runs.  ``winchocp.clear_caches()``
     forgets them.
     """
-    from .results.optimal import OptimalResult
+    from ..results.optimal import OptimalResult
 
     t_start = time.perf_counter()
     max_refinements = checks.integer("max_refinements", max_refinements, 0)

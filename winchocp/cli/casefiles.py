@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .errors import InfeasibleError, ParameterError
+from ..errors import InfeasibleError, ParameterError
 
 _COMMON_KEYS = {"figure", "title", "caption", "case", "kind"}
 #: the keys each kind of file uses (a key of the other kind would be silently ignored)
@@ -109,7 +109,7 @@ _RUN_SERIES = ("t", "x", "v", "mode", "work")
 def _check_runs(path: Path, case: str, runs: list, plotted: tuple) -> None:
     """The case, every run's parameters and the plotted quantities, checked before any work;
     errors name the file."""
-    from .models import get_model
+    from ..models import get_model
 
     try:
         model = get_model(case)
@@ -129,8 +129,8 @@ def _check_runs(path: Path, case: str, runs: list, plotted: tuple) -> None:
 
 def _check_settings(path: Path, data: dict) -> None:
     """The integrator and span of a simulate figure, checked at load (errors name the file)."""
-    from . import checks
-    from .integrators import METHODS
+    from .. import checks
+    from ..simulation import METHODS
 
     method = data.get("method", "idas")
     if not isinstance(method, str) or method.lower() not in METHODS:
@@ -145,9 +145,9 @@ def _check_settings(path: Path, data: dict) -> None:
 def _check_optimize(path: Path, data: dict) -> None:
     """The objective, mesh and parameters of an optimize figure, checked as optimize() checks
     them, before any work (a misspelt ``Mmaxx`` was silently ignored)."""
-    from . import checks
-    from .ocp_problem import check_request
-    from .optimize import MAX_FIRST_INTERVALS
+    from .. import checks
+    from ..ocp import check_request
+    from ..ocp import MAX_FIRST_INTERVALS
 
     try:
         for name, low, high in (("intervals", 2, MAX_FIRST_INTERVALS), ("degree", 1, 9)):
@@ -174,7 +174,7 @@ def load_all(folder: "str | Path") -> list[FigureSpec]:
 def default_folder() -> Path:
     """``./cases`` if there is one, else the case files installed with the package (or
     ``cases/`` beside the source tree)."""
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parent.parent  # the package folder
     for candidate in (Path.cwd() / "cases", here / "cases", here.parent / "cases"):
         if candidate.is_dir():
             return candidate

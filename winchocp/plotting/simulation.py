@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Sequence
 
-from .fileio import save_figure
+from ..fileio import save_figure
 
 #: axis labels of the quantities a figure can show
 LABELS = {
@@ -20,7 +20,7 @@ def axis_label(name: str) -> str:
     return LABELS.get(name, name)
 
 
-def _pyplot():
+def pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -46,7 +46,7 @@ def _mark_events(ax, traj, skip: Sequence[str] = ("t_end",)):
 
 def _changed_parameters(traj) -> str:
     """The torque and every parameter that differs from the paper's data, for a title."""
-    from .models import get_model
+    from ..models import get_model
 
     defaults = get_model(traj.case).defaults()
     M = traj.params.get("M")
@@ -58,7 +58,7 @@ def _changed_parameters(traj) -> str:
 
 def plot_trajectory(traj, path) -> Path:
     """Four panels against t: x, v, S and omega, with the events marked."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), sharex=True)
     for ax, name in zip(axes.flat, ("x", "v", "S", "omega")):
         ax.plot(traj.t, series(traj, name), lw=1.4)
@@ -79,7 +79,7 @@ def plot_trajectory(traj, path) -> Path:
 def plot_figure(spec, trajectories, path) -> Path:
     """A paper figure: every run of ``spec`` (a :class:`~winchocp.casefiles.FigureSpec`)
     with every quantity in ``spec.y`` against ``spec.x``."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 4.6))
     for run, traj in zip(spec.runs, trajectories):
         for k, name in enumerate(spec.y):

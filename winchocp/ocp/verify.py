@@ -14,10 +14,10 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .caching import cleared_with_the_others
-from .ocp_parts import Solution, dae_functions
-from .fastcall import buffered
-from .integrators import captured_stderr
+from ..caching import cleared_with_the_others
+from .parts import Solution, dae_functions
+from ..numerics import buffered
+from ..numerics import captured_stderr
 
 VERIFY_SUBSTEPS = 8
 

@@ -11,8 +11,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .caching import BoundedCache
-from .fastcall import buffered
+from ..caching import BoundedCache
+from .buffers import buffered
 
 _UNARY = {
     ca.OP_ASSIGN: lambda a: a, ca.OP_NEG: np.negative, ca.OP_SQ: np.square, ca.OP_SQRT: np.sqrt,

@@ -11,8 +11,8 @@ from typing import Any, Mapping
 import casadi as ca
 import numpy as np
 
-from .caching import cleared_with_the_others
-from .models import get_model
+from ..caching import cleared_with_the_others
+from ..models import get_model
 
 KINDS = ("free", "linear", "upper", "lower", "taut", "speed")
 

@@ -13,11 +13,11 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
-from .ocp_parts import Arc, ArcSolution, Solution
-from .ocp_verify import bound_torque as _bound_torque
+from .parts import Arc, ArcSolution, Solution
+from .verify import bound_torque as _bound_torque
 
 if TYPE_CHECKING:
-    from .ocp_problem import Problem
+    from .problem import Problem
 
 #: Collocation intervals of each bang or boundary arc after the structure is detected.
 ARC_INTERVALS = 10

@@ -9,8 +9,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .caching import BoundedCache
-from .models import get_model
+from ..caching import BoundedCache
+from ..models import get_model
 
 GRID = 401  #: output points of a survey run
 _KERNELS = BoundedCache("threshold kernels", 32)

@@ -7,18 +7,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ParameterError
-from .ocp_arcs import INTERIOR_KINDS, _labels
-from .ocp_parts import Solution, lagrange_matrix
-from .ocp_problem import Problem
-from .ocp_verify import bound_torque as _bound_torque, p_full as _p_full
+from ..errors import ParameterError
+from .structure import INTERIOR_KINDS, _labels
+from .parts import Solution, lagrange_matrix
+from .problem import Problem
+from .verify import bound_torque as _bound_torque, p_full as _p_full
 
 # ---------------------------------------------------------------------------------------
 # the result
 # ---------------------------------------------------------------------------------------
 def _result(cls, pr, tr, sol, degree, refinements, iterations, wall, ipopt_s, ver, converged,
             tols, history, message):
-    from .results.optimal import MeshInfo, Verification
+    from ..results.optimal import MeshInfo, Verification
 
     tau = tr.tau
     d = degree

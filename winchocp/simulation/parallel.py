@@ -20,8 +20,8 @@ from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Callable, Sequence
 
-from .checks import integer
-from .errors import ParameterError
+from ..checks import integer
+from ..errors import ParameterError
 
 #: a worker process is worth its start-up cost only with at least this many runs
 MIN_RUNS_PER_WORKER = 32

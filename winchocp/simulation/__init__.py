@@ -1,0 +1,8 @@
+"""Simulation of a model with SUNDIALS: IDAS on the DAE, CVODES on its ODE form, with
+located events; single runs (:func:`simulate`) and batches (:func:`simulate_many`)."""
+from __future__ import annotations
+
+from .integrators import METHODS
+from .driver import ATOL_MIN, MAX_POINTS, RTOL_MIN, simulate, simulate_many
+
+__all__ = ["ATOL_MIN", "MAX_POINTS", "METHODS", "RTOL_MIN", "simulate", "simulate_many"]
