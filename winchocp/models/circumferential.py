@@ -21,6 +21,8 @@ class Circumferential(Model):
     options = (Option("differentiate_inertia", (False, True), False,
                       "true: differentiate J(x(t)) in time (the mistaken equation of Fig. 3)"),)
     t_end = 20.0
+    ocp_T = 8.0  #: s (the minimum hoisting time at Mmax = 80 N m is 3.33 s)
+    holding_torque_hint = "m g r"
 
     def physics(self, s, options):
         p = s.p

@@ -39,12 +39,17 @@ class Ground(Model):
                   lambda s, ph: s.x - (s.p["l"] - s.p["h"]), to_mode=0),
     )
     t_end = 40.0
+    ocp_T = 15.0  #: s (the minimum hoisting time at Mmax = 80 N m is 7.70 s)
+    holding_torque_hint = "m h g r / l"
 
     def check_relations(self, values):
         if not values["h"] < values["l"]:
             raise ParameterError("h", f"{values['h']!r} is not below the rope length",
                                  f"0 < h < l = {values['l']:g} m")
         super().check_relations(values)
+
+    def switch_position(self, values):
+        return values["l"] - values["h"]
 
     def mode_guard(self, s, ph):
         return s.x - (s.p["l"] - s.p["h"])

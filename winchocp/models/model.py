@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from typing import TYPE_CHECKING, Any, Callable, Mapping
 
+import numpy as np
+
 from ..checks import mapping
 from ..errors import ParameterError, unknown_name
 from .parameters import Option, Parameter
@@ -89,6 +91,11 @@ class Model:
     modes: tuple[str, ...] = ("wound",)
     extra_events: tuple[EventSpec, ...] = ()
     t_end: float = 10.0  #: default simulated span, s
+    #: default final time (s) of the ``effort`` and ``peak`` optimal-control problems; None:
+    #: twice the minimum hoisting time at the default torque bound
+    ocp_T: float | None = None
+    #: what the holding torque at x0 is for this case, e.g. ``"m g r"`` (named in messages)
+    holding_torque_hint: str = ""
 
     # -- declarations -------------------------------------------------------------------
     def physics(self, s: Symbols, options: Mapping[str, Any]) -> Physics:  # pragma: no cover
@@ -171,8 +178,26 @@ class Model:
             merged[key] = self.option_map[key].check(value)
         return tuple(sorted(merged.items()))
 
-    def p_vector(self, values: Mapping[str, float], mode: int = 0) -> list[float]:
-        return [float(values[n]) for n in self.physical] + [float(mode)]
+    def switch_position(self, values: Mapping[str, float]) -> float | None:
+        """For multi-mode models, the wound length x (m) at which :meth:`mode_guard`
+        vanishes (case 2: l - h, where the rope end leaves the ground); None otherwise."""
+        return None
+
+    def p_vector(self, values: Mapping[str, float], mode: int = 0, M: float | None = None) -> list[float]:
+        """The DAE parameter vector: the physical parameters in :attr:`physical` order, then
+        the mode.  ``M`` (N m), if given, replaces ``values["M"]``."""
+        out = [float(values[n]) for n in self.physical] + [float(mode)]
+        if M is not None:
+            out[self.physical.index("M")] = float(M)
+        return out
+
+    def p_matrix(self, values: Mapping[str, float], M, mode: int = 0) -> np.ndarray:
+        """Parameter columns (P, N) for N torques ``M`` (N m; an array, or a number for one
+        column): :meth:`p_vector` with the torque row replaced."""
+        M = np.atleast_1d(np.asarray(M, dtype=float)).ravel()
+        P = np.tile(np.asarray(self.p_vector(values, mode), dtype=float)[:, None], (1, M.size))
+        P[self.physical.index("M"), :] = M
+        return P
 
     # -- the symbolic DAE --------------------------------------------------------------------
     def dae(self, options: Mapping[str, Any] | None = None) -> "DAE":

@@ -36,6 +36,8 @@ class Radial(Model):
                "moment of inertia of drum + wound rope (see physics.md)"),
     )
     t_end = 20.0
+    ocp_T = 6.0  #: s (the minimum hoisting time at Mmax = 80 N m is 3.64 s)
+    holding_torque_hint = "ms g r(x0)"
 
     def physics(self, s, options):
         p = s.p

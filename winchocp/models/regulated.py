@@ -27,6 +27,8 @@ class Regulated(Model):
                   lambda s, ph: ph.omega),
     )
     t_end = 20.0
+    ocp_T = 5.0  #: s (the minimum hoisting time at Mmax = 80 N m is 2.20 s)
+    holding_torque_hint = "ms g r0"
 
     def physics(self, s, options):
         p = s.p
