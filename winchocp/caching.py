@@ -6,6 +6,7 @@ integrator or an NLP holds megabytes).  :func:`clear_caches` empties all of them
 """
 from __future__ import annotations
 
+import functools
 from collections import OrderedDict
 from typing import Any, Callable, Hashable
 
@@ -55,6 +56,26 @@ class BoundedCache:
 
     def __contains__(self, key: Hashable) -> bool:
         return key in self._data
+
+
+def memoized(name: str, maxsize: int):
+    """Decorator: remember a function's results by its (hashable) positional arguments in a
+    :class:`BoundedCache` of ``maxsize`` entries, cleared by :func:`clear_caches`.  The
+    cache is the wrapper's ``cache`` attribute."""
+    def decorate(function: Callable) -> Callable:
+        cache = BoundedCache(name, maxsize)
+        missing = object()
+
+        @functools.wraps(function)
+        def wrapper(*args):
+            value = cache.get(args, missing)
+            if value is missing:
+                value = cache.put(args, function(*args))
+            return value
+
+        wrapper.cache = cache
+        return wrapper
+    return decorate
 
 
 def clear_caches() -> None:

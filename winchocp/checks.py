@@ -15,6 +15,13 @@ import numpy as np
 
 from .errors import ParameterError
 
+#: smallest relative tolerance any solver accepts: ~50 unit round-offs (2.2e-16); below it
+#: the integrators' error test cannot be passed in double precision (both methods run
+#: every case at 1e-14)
+RTOL_MIN = 1e-14
+#: smallest absolute tolerance any solver accepts (m, m/s): far below any physical use
+ATOL_MIN = 1e-30
+
 _NOT_NUMBERS = (str, bytes, bool, np.bool_, np.str_, np.bytes_)
 
 
