@@ -132,16 +132,19 @@ BAD = [
     (["ex3", "--set", "inertia=anulus"], "inertia"), (["ex2", "--set", "flux=none"], "flux"),
     (["ex1", "--set", "differentiate_inertia=maybe"], "differentiate_inertia"),
     (["ex3", "--set", "bendng=false"], "bendng"), (["ex5"], "ex5"), (["radail"], "radail"),
-    (["ex1", "--t-end", "0"], "t_end"), (["ex1", "--t-end", "-2"], "t_end"),
-    (["ex1", "--rtol", "1"], "rtol"), (["ex1", "--rtol", "0"], "rtol"), (["ex1", "--atol", "2"], "atol"),
-    (["ex1", "--atol", "-1e-9"], "atol"), (["ex1", "--method", "rk45"], "method"),
+    (["ex1", "--t-end", "0"], "--t-end: 0.0 is out of range"), (["ex1", "--t-end", "-2"], "--t-end"),
+    (["ex1", "--rtol", "1"], "--rtol"), (["ex1", "--rtol", "0"], "--rtol"), (["ex1", "--atol", "2"], "--atol"),
+    (["ex1", "--atol", "-1e-9"], "--atol"), (["ex1", "--method", "rk45"], "--method"),
     (["ex1", "--set", "M"], "--set"), (["ex1", "--set", "=5"], "--set"),
     (["ex1", "--t-end", "soon"], "--t-end"),
-    (["ex1", "--rtol", "-1e-8"], "rtol: -1e-08 is out of range"),  # a value, not an option
-    # below the unit round-off: IDAS failed with exit 1 at 1e-16 (an audit); one stated range
-    (["ex1", "--rtol", "1e-16"], "rtol: 1e-16 is below what double precision resolves"),
-    (["ex1", "--rtol", "1e-300"], "1e-14 <= rtol < 1"), (["ex1", "--rtol", "1e-15"], "rtol"), (["ex1", "--atol", "0"], "1e-30 <= atol < 1"),
-    (["ex1", "--atol", "1e-300"], "1e-30 <= atol < 1"),
+    (["ex1", "--rtol", "-1e-8"], "--rtol: -1e-08 is out of range"),  # a value, not an option
+    # below the unit round-off (IDAS fails at 1e-16): one stated range, named as typed
+    (["ex1", "--rtol", "1e-16"], "--rtol: 1e-16 is below what double precision resolves"),
+    (["ex1", "--rtol", "1e-300"], "1e-14 <= --rtol < 1"), (["ex1", "--rtol", "1e-15"], "--rtol"),
+    (["ex1", "--atol", "0"], "1e-30 <= --atol < 1"),
+    (["ex1", "--atol", "1e-300"], "1e-30 <= --atol < 1"),
+    (["ex1", "--set", "M=50", "--set", "M=60"], "--set: M is given twice"),
+    (["ex1", "--set", "M=\u0665\u0660"], "M:"),  # Arabic-Indic digits are no number here
 ]
 
 

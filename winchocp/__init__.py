@@ -9,17 +9,50 @@ algebraic variable (:mod:`winchocp.models`).  The same DAE is simulated with SUN
 """
 from __future__ import annotations
 
-from .caching import clear_caches
-from .errors import ConvergenceError, InfeasibleError, IntegrationError, ParameterError
-from .models import MODELS, Model, get_model, register_model, unregister_model
-from .ocp import optimize
-from .results import EventRecord, OptimalResult, ThresholdResult, Trajectory
-from .simulation import simulate, simulate_many
-from .thresholds import sweep, threshold
+from importlib import import_module
+from typing import TYPE_CHECKING
 
 __version__ = "0.1.0"
+
+#: public name -> the subpackage that defines it; imported on first use, so that
+#: ``import winchocp`` (and the command line, before it has parsed its arguments) costs
+#: next to nothing and a Ctrl-C during the imports is handled like any other
+_PUBLIC = {
+    "clear_caches": ".caching",
+    "ConvergenceError": ".errors", "InfeasibleError": ".errors", "IntegrationError": ".errors",
+    "ParameterError": ".errors",
+    "MODELS": ".models", "Model": ".models", "get_model": ".models", "register_model": ".models",
+    "unregister_model": ".models",
+    "optimize": ".ocp",
+    "EventRecord": ".results", "OptimalResult": ".results", "ThresholdResult": ".results",
+    "Trajectory": ".results",
+    "simulate": ".simulation", "simulate_many": ".simulation",
+    "sweep": ".thresholds", "threshold": ".thresholds",
+}
 
 __all__ = ["ConvergenceError", "EventRecord", "InfeasibleError", "IntegrationError", "MODELS", "Model",
            "OptimalResult", "ParameterError", "ThresholdResult", "Trajectory", "clear_caches", "get_model",
            "optimize", "register_model", "simulate", "simulate_many", "sweep", "threshold",
            "unregister_model"]
+
+
+def __getattr__(name: str):
+    if name in _PUBLIC:
+        value = getattr(import_module(_PUBLIC[name], __name__), name)
+        globals()[name] = value  # once: later look-ups are plain attribute reads
+        return value
+    raise AttributeError(f"module 'winchocp' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_PUBLIC))
+
+
+if TYPE_CHECKING:  # for type checkers and IDEs: the names as if imported eagerly
+    from .caching import clear_caches
+    from .errors import ConvergenceError, InfeasibleError, IntegrationError, ParameterError
+    from .models import MODELS, Model, get_model, register_model, unregister_model
+    from .ocp import optimize
+    from .results import EventRecord, OptimalResult, ThresholdResult, Trajectory
+    from .simulation import simulate, simulate_many
+    from .thresholds import sweep, threshold

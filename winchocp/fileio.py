@@ -2,7 +2,9 @@
 
 Inside :func:`output_set` the renames wait until the block ends: the files of one command
 (a trajectory's CSV, JSON and PNG; every figure and table of ``reproduce``) appear together
-or not at all.
+or not at all.  A temporary file carries the id of the process that writes it
+(``.NAME.winchocp-PID-XXXX.tmp``); one left behind by a process that was killed (SIGKILL
+leaves no chance to clean up) is removed by the next write into that folder.
 """
 from __future__ import annotations
 
@@ -10,6 +12,7 @@ import contextlib
 import contextvars
 import errno
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -70,6 +73,32 @@ def _discard(temporaries) -> None:
             os.unlink(tmp)
 
 
+_TEMPORARY = re.compile(r"^\..+\.winchocp-(\d+)-[^.]+\.tmp$")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # another user's process: alive
+        return True
+    return True
+
+
+def remove_stale_temporaries(folder: "str | os.PathLike") -> list[Path]:
+    """Remove the temporary files in ``folder`` whose writing process is gone; returns them."""
+    removed = []
+    with contextlib.suppress(OSError):
+        for entry in os.scandir(folder):
+            match = _TEMPORARY.match(entry.name)
+            if match and int(match.group(1)) != os.getpid() and not _alive(int(match.group(1))):
+                with contextlib.suppress(OSError):
+                    os.unlink(entry.path)
+                    removed.append(Path(entry.path))
+    return removed
+
+
 def write_atomic(path: "str | os.PathLike", data: "str | bytes") -> Path:
     """Write ``data`` to ``path`` so that readers see the old file or the new one, never half.
 
@@ -80,7 +109,8 @@ def write_atomic(path: "str | os.PathLike", data: "str | bytes") -> Path:
         path.parent.mkdir(parents=True, exist_ok=True)
         if path.is_dir():
             raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(path))
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        remove_stale_temporaries(path.parent)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.winchocp-{os.getpid()}-", suffix=".tmp", dir=path.parent)
     except OSError as err:  # name the file asked for (and its folder), not a temporary one
         raise type(err)(err.errno, f"cannot write here: {err.strerror}", str(path)) from None
     mode = "wb" if isinstance(data, bytes) else "w"
@@ -88,10 +118,13 @@ def write_atomic(path: "str | os.PathLike", data: "str | bytes") -> Path:
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # as a plain open() would, not mkstemp's 0600
-        with os.fdopen(fd, mode) as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+        try:
+            with os.fdopen(fd, mode) as fh:
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
+        except OSError as err:  # a full disk: name the file asked for
+            raise type(err)(err.errno, f"cannot write: {err.strerror}", str(path)) from None
         staged = _STAGED.get()
         if staged is None:
             os.replace(tmp, path)

@@ -12,8 +12,10 @@ import argparse
 import json
 import os
 import re
+import signal
 import sys
 import tempfile
+import warnings
 from importlib import import_module
 from pathlib import Path
 from typing import Any, Sequence
@@ -39,7 +41,9 @@ class _Parser(argparse.ArgumentParser):
 def parse_sets(items: Sequence[str] | None) -> dict[str, Any]:
     """``["M=50", "bending=false", "inertia=annulus"]`` -> ``{"M": 50.0, ...}``.
 
-    Values are numbers, ``true``/``false``, or option names (left as strings).
+    Values are numbers (written in ASCII digits: ``float()`` would also take other scripts'
+    digits), ``true``/``false``, or option names (left as strings).  A name given twice is an
+    error: neither value would be right to drop silently.
     """
     out: dict[str, Any] = {}
     for item in items or ():
@@ -47,12 +51,15 @@ def parse_sets(items: Sequence[str] | None) -> dict[str, Any]:
         name, text = name.strip(), text.strip()
         if not sep or not name or not text:
             raise ParameterError("--set", f"{item!r} is not NAME=VALUE", "NAME=VALUE, e.g. --set M=50")
+        if name in out:
+            raise ParameterError("--set", f"{name} is given twice ({name}={out[name]!r} and {item!r})",
+                                 "each name once")
         low = text.lower()
         if low in ("true", "false"):
             out[name] = low == "true"
         else:
             try:
-                out[name] = float(text)
+                out[name] = float(text) if text.isascii() else text
             except ValueError:
                 out[name] = text
     return out
@@ -61,18 +68,23 @@ def parse_sets(items: Sequence[str] | None) -> dict[str, Any]:
 def out_folder(text: str) -> Path:
     """argparse type of ``--out``: a folder, created when missing; an existing file is an error."""
     path = Path(text)
-    if path.exists() and not path.is_dir():
-        raise argparse.ArgumentTypeError(f"{text} is a file, not a folder (a folder is created if missing)")
-    if path.is_symlink() and not path.exists():
-        raise argparse.ArgumentTypeError(f"{text} is a symbolic link to nothing, not a folder")
-    # the nearest existing folder must take new entries (found out before any work is done:
-    # a probe, since os.access says yes to root even on /proc)
-    base = next(p for p in [path, *path.absolute().parents] if p.exists())
     try:
+        if path.exists() and not path.is_dir():
+            raise argparse.ArgumentTypeError(f"{text} is a file, not a folder (a folder is created if missing)")
+        if path.is_symlink() and not path.exists():
+            raise argparse.ArgumentTypeError(f"{text} is a symbolic link to nothing, not a folder")
+        # the nearest existing folder must take new entries (found out before any work is
+        # done: a probe, since os.access says yes to root even on /proc)
+        base = next(p for p in [path, *path.absolute().parents] if p.exists())
         os.rmdir(tempfile.mkdtemp(prefix=".winchocp-probe-", dir=base))
-    except OSError as err:
-        raise argparse.ArgumentTypeError(f"{text}: cannot write here ({err.strerror})") from None
+    except OSError as err:  # a name too long, a folder that cannot be read, a full disk
+        raise argparse.ArgumentTypeError(f"{_shown(text)}: cannot write here ({err.strerror or err})") from None
     return path
+
+
+def _shown(text: str, width: int = 60) -> str:
+    """A path as typed, cut to a readable length."""
+    return text if len(text) <= width else text[: width - 3] + "..."
 
 
 def emit_json(obj: Any) -> None:
@@ -105,35 +117,120 @@ def _one_line(err: Exception) -> str:
     return " ".join(str(err).split())
 
 
+class Terminated(BaseException):
+    """SIGTERM, raised where the process is when it arrives (like KeyboardInterrupt for
+    SIGINT), so that the output set of the command is discarded on the way out."""
+
+
+#: the signal that stopped the command, if any: code that catches exceptions on the way
+#: out (a C extension turning the exception into its own error) cannot hide it
+_SIGNALLED: list[int] = []
+
+
+def _terminate(signum, frame) -> None:
+    _SIGNALLED.append(signum)
+    raise Terminated()
+
+
+def _interrupt(signum, frame) -> None:
+    _SIGNALLED.append(signum)
+    raise KeyboardInterrupt()
+
+
+def _stopped_by_signal() -> int | None:
+    """Exit code and message for a command stopped by SIGINT (130) or SIGTERM (143)."""
+    if not _SIGNALLED:
+        return None
+    if _SIGNALLED[0] == signal.SIGTERM:
+        print("winchocp: terminated", file=sys.stderr)
+        return 143
+    print("winchocp: interrupted", file=sys.stderr)
+    return 130
+
+
+def _as_typed(parser: argparse.ArgumentParser, args: argparse.Namespace, err: ParameterError) -> ParameterError:
+    """The error with the flag the user typed in place of the Python argument it went to
+    (``t_end`` -> ``--t-end``)."""
+    sub = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
+    command = sub.choices.get(getattr(args, "command", None)) if sub is not None else None
+    for action in command._actions if command is not None else ():
+        if action.dest == err.name and action.option_strings:
+            flag = max(action.option_strings, key=len)
+            def typed(text: str) -> str:
+                return re.sub(rf"\b{re.escape(err.name)}\b", flag, text)
+            return ParameterError(flag, typed(err.message), typed(err.allowed))
+    return err
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    if sys.stdout is None or sys.stderr is None:  # started with fd 1 or 2 closed (>&-)
+        if sys.stderr is not None:
+            print("winchocp: error: standard output is closed; nothing can be printed", file=sys.stderr)
+        return 2
+    handlers = {}
+    if _main_thread():
+        handlers = {signal.SIGTERM: signal.signal(signal.SIGTERM, _terminate),
+                    signal.SIGINT: signal.signal(signal.SIGINT, _interrupt)}
+    _SIGNALLED.clear()
+    try:
+        with warnings.catch_warnings():  # no raw (numpy) warning reaches the terminal
+            warnings.simplefilter("ignore")
+            code = _run(argv)
+        stopped = _stopped_by_signal()
+        return code if stopped is None else stopped
+    finally:
+        for signum, previous in handlers.items():
+            signal.signal(signum, previous)
+
+
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    """Parse and run one command; the exit code, with one line on stderr for a failure.
+    Once a signal has arrived, its report (from :func:`main`) replaces any other."""
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    except (KeyboardInterrupt, Terminated):
+        return 0  # the code and the message come from _stopped_by_signal
     try:
         return int(args.func(args) or 0)
-    except ConvergenceError as err:
-        print(f"winchocp: no convergence: {_one_line(err)}", file=sys.stderr)
-        return 1
-    except IntegrationError as err:
-        print(f"winchocp: integration failed: {_one_line(err)}", file=sys.stderr)
-        return 1
-    except WinchError as err:  # bad input or an infeasible request
-        print(f"winchocp: error: {_one_line(err)}", file=sys.stderr)
-        return 2
+    except (KeyboardInterrupt, Terminated):
+        if not _SIGNALLED:  # raised by code, not by a signal (KeyboardInterrupt from a test)
+            _SIGNALLED.append(signal.SIGINT)
+        return 0
     except BrokenPipeError:  # e.g. piped into head: stop quietly
         sys.stdout = open(os.devnull, "w")
         return 0
-    except OSError as err:  # e.g. an output folder that cannot be written
-        print(f"winchocp: error: {err.filename or ''}: {err.strerror or err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("winchocp: interrupted", file=sys.stderr)
-        return 130
-    except Exception as err:  # a defect of the package: one line for the user, exit 1
-        if os.environ.get("WINCHOCP_DEBUG"):
+    except Exception as err:
+        if _SIGNALLED:  # a C extension turned the interrupt into its own error
+            return 1
+        if not isinstance(err, (WinchError, OSError)) and os.environ.get("WINCHOCP_DEBUG"):
             raise
-        print(f"winchocp: internal error ({type(err).__name__}: {_one_line(err)}); please report it "
-              "(WINCHOCP_DEBUG=1 shows the traceback)", file=sys.stderr)
-        return 1
+        code, line = _failure(parser, args, err)
+        print(f"winchocp: {line}", file=sys.stderr)
+        return code
+
+
+def _failure(parser: argparse.ArgumentParser, args: argparse.Namespace, err: Exception) -> tuple[int, str]:
+    """Exit code and one-line report of an exception: 2 for bad input or an infeasible
+    request, 1 for a numerical failure or a defect of the package."""
+    if isinstance(err, ParameterError):
+        return 2, f"error: {_one_line(_as_typed(parser, args, err))}"
+    if isinstance(err, ConvergenceError):
+        return 1, f"no convergence: {_one_line(err)}"
+    if isinstance(err, IntegrationError):
+        return 1, f"integration failed: {_one_line(err)}"
+    if isinstance(err, WinchError):
+        return 2, f"error: {_one_line(err)}"
+    if isinstance(err, OSError):  # e.g. an output folder that cannot be written
+        return 2, f"error: {err.filename or ''}: {err.strerror or err}"
+    return 1, (f"internal error ({type(err).__name__}: {_one_line(err)}); please report it "
+               "(WINCHOCP_DEBUG=1 shows the traceback)")
 
 
 if __name__ == "__main__":  # pragma: no cover
