@@ -47,18 +47,11 @@ def test_every_cache_of_built_objects_is_bounded():
         assert cache in caching._REGISTRY
 
 
-def test_integrator_of_a_reused_id_is_rebuilt():
-    """The integrator cache is keyed by id(dae); a DAE that gets the id of a collected one must
-    not be handed the old integrator (fresh model instances alternating differentiate_inertia
-    got the other option's trajectory in 12 of 200 runs)."""
-    dae_true = Circumferential().dae({"differentiate_inertia": True})
-    dae_false = Circumferential().dae({"differentiate_inertia": False})
-    f_false = integrators.integrator(dae_false, "cvodes", 1e-8, 1e-10, 7)
-    # plant the other DAE's integrator under this DAE's key, as an id reuse would
-    integrators._CACHE.put((id(dae_true), "cvodes", 1e-8, 1e-10, 7), (dae_false, f_false))
-    f_true = integrators.integrator(dae_true, "cvodes", 1e-8, 1e-10, 7)
-    assert f_true is not f_false
-    # and the fresh instances give their own option's answer
+def test_fresh_model_instances_get_their_own_integrators():
+    """The integrator cache is keyed by id(dae); a DAE that gets the id of a collected one
+    must not be handed the old integrator (the entry keeps its owner and is checked with
+    ``is``: tests/test_methods.py plants such an entry).  Fresh model instances alternating
+    an option, whose DAEs are collected and their ids reused, give their own answers."""
     ref = {flag: winchocp.simulate("ex1", {"differentiate_inertia": flag}, t_end=3.0).x[-1]
            for flag in (True, False)}
     assert abs(ref[True] - ref[False]) > 1e-4

@@ -11,7 +11,6 @@ from collections import OrderedDict
 from typing import Any, Callable, Hashable
 
 _REGISTRY: list["BoundedCache"] = []
-_CLEARERS: list[Callable[[], None]] = []  # functools.lru_cache functions' cache_clear
 
 
 class BoundedCache:
@@ -27,10 +26,12 @@ class BoundedCache:
         _REGISTRY.append(self)
 
     def get(self, key: Hashable, default: Any = None) -> Any:
-        value = self._data.get(key, default)
-        if key in self._data:
+        """The value of ``key``, now the most recently used entry (``default`` if none)."""
+        try:
             self._data.move_to_end(key)
-        return value
+        except KeyError:
+            return default
+        return self._data[key]
 
     def put(self, key: Hashable, value: Any) -> Any:
         """Store ``value`` (evicting the oldest entry if full); returns ``value``."""
@@ -47,6 +48,15 @@ class BoundedCache:
             _, old = self._data.popitem(last=False)
             if self.on_evict is not None:
                 self.on_evict(old)
+
+    def pop(self, key: Hashable, default: Any = None) -> Any:
+        """Remove the entry of ``key`` and return its value (``default`` if there is none);
+        ``on_evict`` is not called: the caller has the value."""
+        return self._data.pop(key, default)
+
+    def items(self) -> list:
+        """The (key, value) pairs, least recently used first (a copy)."""
+        return list(self._data.items())
 
     def values(self) -> list:
         return list(self._data.values())
@@ -83,19 +93,6 @@ def clear_caches() -> None:
     the next use)."""
     for cache in _REGISTRY:
         cache.clear()
-    for clear in _CLEARERS:
-        clear()
-
-
-def cleared_with_the_others(function):
-    """Decorator for a ``functools.lru_cache`` function: :func:`clear_caches` clears it too."""
-    _CLEARERS.append(function.cache_clear)
-    return function
-
-
-def also_clear(clear: Callable[[], None]) -> None:
-    """Have :func:`clear_caches` call ``clear()`` too (e.g. a module's dict of buffers)."""
-    _CLEARERS.append(clear)
 
 
 def cache_sizes() -> dict[str, int]:

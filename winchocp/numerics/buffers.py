@@ -12,11 +12,11 @@ import threading
 import casadi as ca
 import numpy as np
 
-from ..caching import also_clear
+from ..caching import BoundedCache
 
-_BUFFERS: dict[tuple, "Buffered"] = {}
-_MAX_BUFFERS = 64
-also_clear(_BUFFERS.clear)
+#: (id(f), thread) -> the Buffered caller of f (which keeps f alive: no other Function can
+#: take the id() of the key while the entry exists)
+_BUFFERS = BoundedCache("buffered callers", 64)
 
 
 class Buffered:
@@ -85,14 +85,13 @@ def buffered(f: ca.Function) -> Buffered:
     key = (id(f), threading.get_ident())
     caller = _BUFFERS.get(key)
     if caller is None or caller.f is not f:
-        if len(_BUFFERS) >= _MAX_BUFFERS:
-            _BUFFERS.pop(next(iter(list(_BUFFERS))), None)
-        caller = _BUFFERS[key] = Buffered(f)
+        caller = _BUFFERS.put(key, Buffered(f))
     return caller
 
 
 def forget(f: ca.Function) -> None:
     """Drop the callers of ``f`` (every thread's), e.g. when ``f`` leaves a cache."""
-    for key in [k for k, caller in list(_BUFFERS.items()) if caller.f is f]:
-        _BUFFERS.pop(key, None)
+    for key, caller in _BUFFERS.items():
+        if caller.f is f:
+            _BUFFERS.pop(key)
 

@@ -46,6 +46,9 @@ class Vectorized:
         self.f = f
         self.supported = f.is_a("SXFunction") and all(f.sparsity_in(i).is_dense() for i in range(f.n_in()))
         self.rows = [f.nnz_in(i) for i in range(f.n_in())]
+        #: the inputs that are matrices (neither a row nor a column): (rows, columns), else None
+        self.matrices = [(f.size1_in(i), f.size2_in(i)) if min(f.size1_in(i), f.size2_in(i)) > 1 else None
+                         for i in range(f.n_in())]
         self.n_out = f.nnz_out(0) if f.n_out() == 1 else None
         self.supported &= self.n_out is not None
         self.replay = self._compile() if self.supported else None
@@ -92,12 +95,25 @@ class Vectorized:
             return self.replay(inputs, np.zeros((self.n_out, cols)))
 
     def _by_column(self, args, cols: int) -> np.ndarray:
-        """Column by column through CasADi's buffer API (cheaper than a replay on few columns)."""
+        """Column by column through CasADi's buffer API (cheaper than a replay on few columns).
+        A column of a matrix input holds its entries in CasADi's column-major order, as the
+        replay reads them; the output is read back in the same order."""
         call = buffered(self.f)
-        wide = [a.shape[1] > 1 for a in args]  # the others are one column for all
         out = np.empty((self.f.nnz_out(0), cols))
+        if not any(self.matrices):  # vectors only: a column is given as it is
+            wide = [a.shape[1] > 1 for a in args]  # the others are one column for all
+            for k in range(cols):
+                out[:, k] = call(*(a[:, k:k + 1] if w else a for a, w in zip(args, wide)))[0].ravel(order="F")
+            return out
+        per_column = []
+        for a, shape in zip(args, self.matrices):
+            if shape is not None and a.shape[0] == shape[0] * shape[1]:
+                values = [a[:, k].reshape(shape, order="F") for k in range(a.shape[1])]
+            else:
+                values = [a[:, k:k + 1] for k in range(a.shape[1])]
+            per_column.append(values if len(values) > 1 else values * cols)  # one column for all
         for k in range(cols):
-            out[:, k] = call(*(a[:, k:k + 1] if w else a for a, w in zip(args, wide)))[0].ravel()
+            out[:, k] = call(*(values[k] for values in per_column))[0].ravel(order="F")
         return out
 
 

@@ -2,7 +2,7 @@
 located events; single runs (:func:`simulate`) and batches (:func:`simulate_many`)."""
 from __future__ import annotations
 
-from .integrators import METHODS
+from ..numerics import METHODS
 from .driver import ATOL_MIN, MAX_POINTS, RTOL_MIN, simulate, simulate_many
 
 __all__ = ["ATOL_MIN", "MAX_POINTS", "METHODS", "RTOL_MIN", "simulate", "simulate_many"]

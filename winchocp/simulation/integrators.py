@@ -1,76 +1,70 @@
 """SUNDIALS integrators built from a model's DAE, cached and called in batches.
 
-One integrator per (DAE, method, tolerances, grid size) is built once.  It integrates one
-stretch [t_start, t_start + span] in the scaled time tau in [0, 1], t = t_start + span tau,
-with ``t_start`` and ``span`` appended to the DAE parameters: the same integrator serves every
-stretch of every run.  IDAS integrates the DAE with S algebraic; CVODES the ODE form with S
-eliminated (Adams-Moulton: the equations are not stiff).  Both carry the work of the torque,
-W = integral of M omega dt, as a third differential state (W' = M omega, error-controlled):
-one right-hand side for all three, where a SUNDIALS quadrature costs a second callback per
-step (measured: IDAS 1.36 ms against 0.90 ms for case 1, and W to 2e-12 J instead of 7e-9 J).
+One integrator per (DAE, method, tolerances, grid size) is built once (by
+:func:`winchocp.numerics.integrator`).  It integrates one stretch [t_start, t_start + span]
+in the scaled time tau in [0, 1], t = t_start + span tau, with ``t_start`` and ``span``
+appended to the DAE parameters: the same integrator serves every stretch of every run.
+IDAS integrates the DAE with S algebraic; CVODES the ODE form with S eliminated
+(:mod:`winchocp.numerics.methods`).  Both carry the work of the torque, W = integral of
+M omega dt, as a third differential state (W' = M omega, error-controlled): one right-hand
+side for all three, where a SUNDIALS quadrature costs a second callback per step
+(measured: IDAS 1.36 ms against 0.90 ms for case 1, and W to 2e-12 J instead of 7e-9 J).
 
-Integrators are called through CasADi's buffer API (:mod:`winchocp.fastcall`).
+Integrators are called through CasADi's buffer API (:func:`winchocp.numerics.buffered`).
 """
 from __future__ import annotations
-
 
 import casadi as ca
 import numpy as np
 
+from .. import numerics
 from ..caching import BoundedCache
 from ..models import DAE
-from ..numerics import buffered, captured_stderr, evaluate, forget
+from ..numerics import Method, buffered, evaluate, forget, get_method
 
-METHODS = ("idas", "cvodes")
-# (dae, Function) per key: the entry keeps its DAE alive, so that no other DAE can take the
-# id() the key was made with; evicted Functions leave their buffers with them
-_CACHE = BoundedCache("integrators", 128, on_evict=lambda entry: forget(entry[1]))
+#: the cache of built integrators (that of :func:`winchocp.numerics.integrator`)
+_CACHE = numerics.integrator.cache
 # batch sizes vary run to run: the newest mapped integrators only
 _MAP_CACHE = BoundedCache("mapped integrators", 32, on_evict=lambda entry: forget(entry[1]))
-#: |S| (N) beyond which IDAS is not called: squares of such values overflow, and IDACalcIC
-#: was seen to loop forever (case 1 with g ~ 1e150)
+#: ``|S|`` (N) beyond which IDAS is not called: squares of such values overflow, and IDACalcIC
+#: does not return on such input (case 1 with g ~ 1e150)
 _OVERFLOW = 1e100
 
 
-def integrator(dae: DAE, method: str, rtol: float, atol: float, n: int) -> ca.Function:
+def integrator(dae: DAE, method: str | Method, rtol: float, atol: float, n: int) -> ca.Function:
     """Integrator of one stretch with ``n`` equally spaced outputs (tau = 1/n, ..., 1).
 
     Inputs ``x0 = [x, v, W]``, ``z0`` (IDAS only), ``p = [dae.p, t_start, span]``; outputs
     ``xf`` (x, v and the work of the torque W, J) and ``zf`` (IDAS).
     """
-    key = (id(dae), method, rtol, atol, n)
-    hit = _CACHE.get(key)
-    if hit is None or hit[0] is not dae:
-        t_start, span, tau = ca.SX.sym("t_start"), ca.SX.sym("span"), ca.SX.sym("tau")
-        explicit = method == "cvodes"
-        base = dae.dict(explicit=explicit)
-        power = dae.outputs["power"]
-        if explicit:
-            power = ca.substitute(power, dae.S, dae.S_explicit)
-        # Past a terminal event (x > l or x < 0) the stretch goes on to its end before the
-        # event is seen, and the equations turn singular there (negative hanging mass).  The
-        # physics is therefore evaluated at x clamped to [0, l]: identical inside the rope's
-        # range, a harmless continuation outside it.
-        length = dae.p[dae.p_names.index("l")]
-        inside = ca.vertcat(ca.fmin(ca.fmax(dae.x[0], 0), length), dae.x[1])
-        old = ca.vertcat(dae.t, dae.x)
-        new = ca.vertcat(t_start + span * tau, inside)
-        work = ca.SX.sym("W")
-        spec = {"t": tau, "x": ca.vertcat(dae.x, work), "p": ca.vertcat(dae.p, t_start, span),
-                "ode": span * ca.vertcat(dae.x[1], ca.substitute(base["ode"][1], old, new),
-                                         ca.substitute(power, old, new))}
-        opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 50000, "disable_internal_warnings": True}
-        if explicit:
-            opts.update(linear_multistep_method="adams", nonlinear_solver_iteration="functional")
-        else:  # error control on x, v only: S follows from them (index 1), and near x = l,
-            # where S -> 0, a tight atol on S would ask for x beyond double precision
-            opts["suppress_algebraic"] = True
-            spec["z"] = dae.z
-            spec["alg"] = ca.substitute(base["alg"], old, new)
-        grid = np.linspace(0.0, 1.0, n + 1)[1:]
-        hit = _CACHE.put(key, (dae, ca.integrator(f"{dae.model.name}_{method}_{n}", method, spec, 0.0,
-                                                  grid, opts)))
-    return hit[1]
+    method = get_method(method)
+    return numerics.integrator(f"{dae.model.name}_{method.name}_{n}", method, lambda: _stretch(dae, method),
+                               n, rtol, atol, key=id(dae), owner=dae)
+
+
+def _stretch(dae: DAE, method: Method) -> dict:
+    """The problem dict of one stretch in the scaled time tau, with the work W as a state."""
+    t_start, span, tau = ca.SX.sym("t_start"), ca.SX.sym("span"), ca.SX.sym("tau")
+    base = method.spec(dae)
+    power = dae.outputs["power"]
+    if method.explicit:
+        power = ca.substitute(power, dae.S, dae.S_explicit)
+    # Past a terminal event (x > l or x < 0) the stretch goes on to its end before the
+    # event is seen, and the equations turn singular there (negative hanging mass).  The
+    # physics is therefore evaluated at x clamped to [0, l]: identical inside the rope's
+    # range, a harmless continuation outside it.
+    length = dae.p[dae.p_names.index("l")]
+    inside = ca.vertcat(ca.fmin(ca.fmax(dae.x[0], 0), length), dae.x[1])
+    old = ca.vertcat(dae.t, dae.x)
+    new = ca.vertcat(t_start + span * tau, inside)
+    work = ca.SX.sym("W")
+    spec = {"t": tau, "x": ca.vertcat(dae.x, work), "p": ca.vertcat(dae.p, t_start, span),
+            "ode": span * ca.vertcat(dae.x[1], ca.substitute(base["ode"][1], old, new),
+                                     ca.substitute(power, old, new))}
+    if method.algebraic:
+        spec["z"] = dae.z
+        spec["alg"] = ca.substitute(base["alg"], old, new)
+    return spec
 
 
 def mapped(f: ca.Function, batch: int) -> ca.Function:
@@ -97,7 +91,7 @@ def consistent_tension(dae: DAE, t, X, P) -> np.ndarray:
     return pointwise(dae.tension_function, t, X, P).reshape(1, -1)
 
 
-def run_batch(f: ca.Function, dae: DAE, method: str, x0, p, stats: list | None = None,
+def run_batch(f: ca.Function, dae: DAE, method: Method, x0, p, stats: list | None = None,
               count_steps: bool = True):
     """Integrate B stretches in one mapped call.
 
@@ -110,12 +104,12 @@ def run_batch(f: ca.Function, dae: DAE, method: str, x0, p, stats: list | None =
     (reading them costs ~30 us, a tenth of a short integration).
     """
     batch = x0.shape[1]
-    z0 = consistent_tension(dae, p[-2], x0, p[:-2]) if method == "idas" else None
+    z0 = consistent_tension(dae, p[-2], x0, p[:-2]) if method.algebraic else None
     errors: list = [None] * batch
     try:
         if z0 is not None and not np.all(np.abs(z0) < _OVERFLOW):  # NaN fails the test too
             raise RuntimeError(f"the consistent tension S = {float(np.max(np.abs(z0))):.3g} N at the start of the "
-                               "stretch overflows the equations (IDAS was seen never to return on such input)")
+                               "stretch overflows the equations (IDAS does not return on such input)")
         XW, Z = _call(f, batch, np.vstack([x0, np.zeros((1, batch))]), z0, p, method)
         n = XW.shape[1] // batch
         if batch == 1 and stats is not None and count_steps:
@@ -141,27 +135,12 @@ def run_batch(f: ca.Function, dae: DAE, method: str, x0, p, stats: list | None =
             s["integrator_calls"] += 1
     X = XW[:2].reshape(2, batch, n).transpose(1, 0, 2)
     W = XW[2].reshape(batch, n)
-    Z = Z.reshape(batch, n) if method == "idas" else None  # CVODES has no S
+    Z = Z.reshape(batch, n) if method.algebraic else None  # CVODES has no S
     return X, Z, W, errors
 
 
-def _call(f: ca.Function, batch: int, x0, z0, p, method: str):
-    """(xf, zf) of the (mapped) integrator.  IDAS is handed the exact consistent S, and
-    IDACalcIC then only has to find the state derivatives; its line search is seen to fail
-    now and then when the S it is handed is already consistent (near x = l).  On that
-    failure the call is repeated with S offset, which IDACalcIC corrects in one Newton step
-    (the algebraic equation is linear in S).
-    """
-    g = buffered(mapped(f, batch))
-    zf = 1 if method == "idas" else None
-    inputs = [x0, z0 if method == "idas" else 0.0, p]
-    try:
-        with captured_stderr():
-            out = g(*inputs)
-    except RuntimeError as err:
-        if method != "idas" or "IDACalcIC" not in str(err):
-            raise
-        inputs[1] = z0 + 1.0 + np.abs(z0)
-        with captured_stderr():
-            out = g(*inputs)
-    return out[0], (out[zf] if zf else None)
+def _call(f: ca.Function, batch: int, x0, z0, p, method: Method):
+    """(xf, zf) of the (mapped) integrator (zf None without algebraic states).  IDAS is
+    handed the exact consistent S (:meth:`winchocp.numerics.IDAS.call`)."""
+    out = method.call(buffered(mapped(f, batch)), x0, z0, p)
+    return out[0], (out[1] if method.algebraic else None)
