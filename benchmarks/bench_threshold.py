@@ -26,8 +26,10 @@ from pathlib import Path
 import importlib
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the checkout, as the other benchmarks
-thr = importlib.import_module("winchocp.thresholds.driver")  # the module (winchocp.threshold is also the function)
-from winchocp.simulation.driver import simulate
+import winchocp  # noqa: E402
+from winchocp import simulate  # noqa: E402
+
+search = importlib.import_module("winchocp.thresholds.search")  # the characterisations' shared integration
 
 CASES = {
     "ex1": ("ex1", {}),
@@ -65,7 +67,7 @@ def bisection(case, params, lo, hi, tol, t_end):
 def ours(case, params):
     """Threshold with sensitivities; integrator calls and time of the sensitivity calls alone."""
     spent = {"calls": 0, "time": 0.0}
-    original = thr._Solve.integrate
+    original = search.Search.integrate
 
     def timed(self, dirs, *args, **kw):
         t0 = time.perf_counter()
@@ -76,15 +78,15 @@ def ours(case, params):
                 spent["calls"] += 1
                 spent["time"] += time.perf_counter() - t0
 
-    thr._Solve.integrate = timed
+    search.Search.integrate = timed
     try:
-        thr.threshold(case, params, verify=False)  # builds and caches the integrators
+        winchocp.threshold(case, params, verify=False)  # builds and caches the integrators
         spent.update(calls=0, time=0.0)
         t0 = time.perf_counter()
-        res = thr.threshold(case, params, verify=False)
+        res = winchocp.threshold(case, params, verify=False)
         return res, time.perf_counter() - t0, spent
     finally:
-        thr._Solve.integrate = original
+        search.Search.integrate = original
 
 
 def main() -> None:
@@ -102,7 +104,7 @@ def main() -> None:
         res, t_ours, spent = ours(case, params)
         t_sens = spent["time"]
         # bracket: the static torque never winds; twice the static maximum always does
-        model_t_end = thr.get_model(case).t_end
+        model_t_end = winchocp.get_model(case).t_end
         simulate(case, {**params, "M": res.static_max}, method="cvodes", t_end=model_t_end)  # caches
         t0 = time.perf_counter()
         lo, hi = res.static_torque * (1 - 1e-12), 2 * res.static_max

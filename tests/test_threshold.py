@@ -13,9 +13,8 @@ from winchocp.cli import main
 from winchocp.errors import InfeasibleError, IntegrationError, ParameterError
 from winchocp.models import get_model
 from winchocp.simulation.driver import simulate
-from winchocp.thresholds.driver import threshold
+from winchocp.thresholds.driver import search_for, threshold
 from winchocp.thresholds.kernel import kernel
-from winchocp.thresholds.solve import _Solve
 
 G = 9.81
 
@@ -34,7 +33,7 @@ def central_fd(fun, values: dict, name: str, rel: float = 1e-5) -> float:
     return (fun({**values, name: values[name] + h}) - fun({**values, name: values[name] - h})) / (2 * h)
 
 
-def assert_sensitivities_match_fd(case, params, res, tol=1e-4):
+def assert_sensitivities_match_fd(case, params, res, tol=1e-6):  # docs/threshold.md: better than 1e-6
     values, _ = get_model(case).resolve(params)
     physical = {k: values[k] for k in res.sensitivities}
     opts = {k: v for k, v in params.items() if k not in physical}
@@ -82,7 +81,7 @@ def test_ex2_closed_form(flux, x0):
 def test_ex4_paper_data():
     res = threshold("ex4")
     assert 40.25 < res.threshold <= 40.254  # the paper's bracket
-    assert res.threshold == pytest.approx(ex4_closed_form(), rel=1e-11)
+    assert res.threshold == pytest.approx(ex4_closed_form(), rel=2.5e-13)  # docs: about 2e-13; measured 2.3e-13
     assert res.method == "time-domain" and res.touching["t"] is None
     assert res.integrations <= 12
     assert res.verified == {"below": "rope_unwound", "above": "fully_wound"}
@@ -98,7 +97,7 @@ def test_ex4_paper_data():
 @pytest.mark.parametrize("params", [{"alpha": 1.0, "x0": 5.0}, {"Mb": 200.0, "r0": 0.2}])
 def test_ex4_other_data(params):
     res = threshold("ex4", params, verify=False)
-    assert res.threshold == pytest.approx(ex4_closed_form(**params), rel=1e-10)
+    assert res.threshold == pytest.approx(ex4_closed_form(**params), rel=1e-11)
 
 
 def test_ex4_without_radius_growth_is_static_limit():
@@ -132,12 +131,14 @@ def test_ex3_thresholds(inertia, gr):
     assert res.threshold > 20 * G * 0.25  # above the static torque at the start, m g r0
     assert res.threshold < res.static_max  # momentum carries the rope over the peak
     assert res.integrations <= 12
+    assert res.threshold == pytest.approx(ex3_reference_threshold(params), rel=1e-11)
     assert_sensitivities_match_fd("ex3", params, res)
 
 
 def test_ex3_bending_off_and_static_branch():
     res = threshold("ex3", {"bending": False, "gr": 0.044})
     assert res.status == "verified"
+    assert res.threshold == pytest.approx(ex3_reference_threshold({"bending": False, "gr": 0.044}), rel=1e-11)
     assert_sensitivities_match_fd("ex3", {"bending": False, "gr": 0.044}, res)
     thin = threshold("ex3", {"gr": 0.01})  # gravity torque decreasing from the start
     assert thin.method == "static" and thin.threshold == pytest.approx(20 * G * 0.25, rel=1e-13)
@@ -184,16 +185,24 @@ def test_ex3_touching_point_close_to_the_start(params):
 
 
 @pytest.mark.parametrize("params", [{"r0": 1e-4}, {"gr": 1e3}, {"l": 1e6}, {"l": 1e30}])
-def test_ex3_extreme_geometry_fails_at_once_and_says_where(params):
+def test_ex3_extreme_geometry_fails_at_once_and_says_where(params, monkeypatch):
     """A drum radius of 0.1 mm, a rope 1e3 m^2/m thick or 1e6 m long: the first survey
     interval would take thousands of steps.  A larger step budget solved the first two but
-    let the third run for minutes; the budget stays, and the failure is quick and says where."""
-    import time
+    let the third run for minutes; the budget stays, and the failure says where after a
+    handful of integrator calls (the search's own count; each call is bounded by CVODES's
+    max_num_steps), whatever the machine's speed."""
+    from winchocp.thresholds.search import Search
 
-    t0 = time.perf_counter()
+    searches, init = [], Search.__init__
+
+    def recorded(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        searches.append(self)
+
+    monkeypatch.setattr(Search, "__init__", recorded)
     with pytest.raises(IntegrationError, match=r"integrator failed at M = .*CV_TOO_MUCH_WORK"):
         threshold("ex3", params)
-    assert time.perf_counter() - t0 < 30
+    assert searches and 1 <= sum(s.calls for s in searches) <= 10
 
 
 @pytest.mark.parametrize("params", [{"alpha": 50.0}, {"r0": 1e-4}, {"g": 1e-6}])
@@ -251,7 +260,7 @@ def test_ex3_tolerance_levels_and_warm_start():
 def test_variational_sensitivities_match_fd_and_casadi(case):
     K = kernel(case, {})
     values, _ = K.model.resolve({})
-    job = _Solve(K, values, math.inf, 1e-12)
+    job = search_for(K, values, math.inf, 1e-12)
     M, y0, lo, hi = (52.0, [0.4], 0.0, 6.0) if case == "ex3" else (40.0, [0.0, 0.0], 0.0, 15.0)
     Y, S = job.integrate("full", "end", y0, M, 0, lo, hi)
     dy, dp = K.dirs["full"]
@@ -471,8 +480,8 @@ def test_overflowing_case_4_is_refused_without_a_traceback(capsys):
 def test_scalar_searches_end_where_doubles_cannot_resolve_the_tolerance():
     """At x ~ 1e28 the spacing of doubles is ~2e12: a fixed xtol of 1e-10 m was never reached
     and the golden-section search of static_max looped forever (case 3 with l = 1e30)."""
-    from winchocp.thresholds.solve import _bisect, _golden_max
+    from winchocp.thresholds.search import bisect, golden_max
 
-    assert _golden_max(lambda x: -(x - 3e28) ** 2 / 1e56, 1e28, 5e28, 1e-10) == pytest.approx(0.0, abs=1e-12)
-    assert _bisect(lambda x: x - 3e28, 1e28, 5e28, 1e-14) == pytest.approx(3e28, rel=1e-14)
+    assert golden_max(lambda x: -(x - 3e28) ** 2 / 1e56, 1e28, 5e28, 1e-10) == pytest.approx(0.0, abs=1e-12)
+    assert bisect(lambda x: x - 3e28, 1e28, 5e28, 1e-14) == pytest.approx(3e28, rel=1e-14)
 

@@ -3,7 +3,9 @@ its derivative with respect to every parameter (:func:`threshold`), and its cont
 along one parameter (:func:`sweep`)."""
 from __future__ import annotations
 
+from .continuation import sweep
+from .driver import threshold, threshold_inputs
 from .kernel import GRID
-from .driver import REL, sweep, threshold, threshold_inputs
+from .verify import REL
 
 __all__ = ["GRID", "REL", "sweep", "threshold", "threshold_inputs"]

@@ -1,6 +1,6 @@
-"""CasADi functions and integrators of the threshold computation (:mod:`winchocp.threshold`).
+"""CasADi functions and integrators of the threshold computation (:mod:`winchocp.thresholds`).
 
-One :class:`_Kernel` per (case, option set, tolerances, survey grid) holds the explicit
+One :class:`Kernel` per (case, option set, tolerances, survey grid) holds the explicit
 acceleration, the guard and torque functions and the CVODES integrators, with the
 variational equations for the sensitivities, all built once from the case's DAE.
 """
@@ -11,12 +11,13 @@ import numpy as np
 
 from ..caching import BoundedCache
 from ..models import get_model
+from ..numerics import CVODES, integrator
 
 GRID = 401  #: output points of a survey run
 _KERNELS = BoundedCache("threshold kernels", 32)
 
 
-class _Kernel:
+class Kernel:
     """CasADi functions and integrators of one (model, options, tolerances); built once.
 
     The independent variable s in [0, 1] maps to xi = lo + s (hi - lo) (xi = x in the
@@ -68,26 +69,23 @@ class _Kernel:
             self.dirs = {"survey": ([], [self.iM]), "full": ([], list(range(self.np)))}
         self.ny = y.numel()
         self.spec = {"t": s, "x": y, "p": P, "ode": (hi - lo) * rate}  # the plain system in s
-        opts = {"abstol": atol, "reltol": rtol,
-                "linear_multistep_method": "adams", "nonlinear_solver_iteration": "functional",
-                "disable_internal_warnings": True}
         self.integrators = {}
         for key, (dy, dp) in self.dirs.items():
             state, ode, seed = self._variational((hi - lo) * rate, y, P, dy, dp)
             spec = {"t": s, "x": state, "p": P, "ode": ode}
-            grids = {"grid": np.linspace(0, 1, n)[1:], "end": [1.0]}
-            for g, tout in grids.items():
+            for g, outputs in {"grid": n - 1, "end": 1}.items():  # s = 1/(n-1), ..., 1; s = 1 only
                 if key == "full" and g == "grid":
                     continue
                 # max_num_steps is per output interval: ~25x the work of a run in the x-domain.
                 # Not more there: a survey's first interval next to a tiny radius (case 3 with
                 # r0 = 1e-4 m, where r' = gr / (2 pi r) is steep) would need thousands, but with
-                # 1000 a case-3 rope of 1e6 m ran for minutes instead of failing at once.  The
+                # 1000 a case-3 rope of 1e6 m runs for minutes instead of failing at once.  The
                 # time domain (case 4) needs thousands where the radius is tiny or grows fast
-                # (r0 = 1e-4 m, alpha = 50, g = 1e-6 failed at 200; an audit)
-                o = {**opts, "max_num_steps": 50000 if g == "end" else (200 if self.kind == "x" else 5000)}
-                self.integrators[key, g] = (ca.integrator(f"thr_{model.name}_{key}_{g}", "cvodes",
-                                                          spec, 0.0, tout, o), seed, len(dy) + len(dp))
+                # (r0 = 1e-4 m, alpha = 50, g = 1e-6 fails at 200)
+                steps = 50000 if g == "end" else (200 if self.kind == "x" else 5000)
+                f = integrator(f"thr_{model.name}_{key}_{g}", CVODES(), spec, outputs, rtol, atol,
+                               key=id(dae), owner=dae, max_num_steps=steps)
+                self.integrators[key, g] = (f, seed, len(dy) + len(dp))
 
     def mapped(self, name: str, n: int) -> ca.Function:
         if (name, n) not in self._maps:
@@ -108,11 +106,11 @@ class _Kernel:
         return ca.vertcat(y, ca.vec(Y)), ca.vertcat(rhs, ca.vec(dY)), seed.reshape(-1, order="F")
 
 
-def kernel(case, options=None, rtol=1e-11, atol=1e-13, n=GRID) -> _Kernel:
-    """The cached :class:`_Kernel` of a case, option set, tolerances and survey grid size."""
+def kernel(case, options=None, rtol=1e-11, atol=1e-13, n=GRID) -> Kernel:
+    """The cached :class:`Kernel` of a case, option set, tolerances and survey grid size."""
     model = get_model(case)
     key = (model.name, model.option_key(options), rtol, atol, n)
     found = _KERNELS.get(key)
     if found is None:
-        found = _KERNELS.put(key, _Kernel(model, dict(model.option_key(options)), rtol, atol, n))
+        found = _KERNELS.put(key, Kernel(model, dict(model.option_key(options)), rtol, atol, n))
     return found
