@@ -44,7 +44,7 @@ sys.path.insert(0, str(ROOT))
 
 from winchocp.ocp import parts as ocp_parts, transcription as collocation  # noqa: E402
 from winchocp.models import get_model  # noqa: E402
-from winchocp.ocp.driver import optimize  # noqa: E402
+from winchocp import optimize  # noqa: E402
 from winchocp.fileio import write_atomic  # noqa: E402
 
 N = 100
@@ -164,7 +164,7 @@ def run_rockit(objective: str, changed: float):
 # -- plain Opti --------------------------------------------------------------------------------
 def run_opti(objective: str, changed: float):
     t0 = time.perf_counter()
-    C = ocp_parts.radau(DEGREE)[1]     # Lagrange derivative matrix on 0 + Radau points
+    C = ocp_parts.radau(DEGREE)[1]     # derivatives at the Radau points of the Lagrange basis on 0 + Radau points
     opti = ca.Opti()
     Mmax, Tfix = opti.parameter(), opti.parameter()
     X = opti.variable(2, N * DEGREE + 1)
@@ -177,7 +177,7 @@ def run_opti(objective: str, changed: float):
         Xk = X[:, k * DEGREE: k * DEGREE + DEGREE + 1]
         P = p_with(U[k])
         for j in range(1, DEGREE + 1):
-            xp = ca.mtimes(Xk, C[:, j])
+            xp = ca.mtimes(Xk, C[:, j - 1])
             xj, Sj = Xk[:, j], S[k * DEGREE + j - 1]
             opti.subject_to(xp == h * F_ODE(xj, Sj, P))
             opti.subject_to(F_ALG(xj, Sj, P) == 0)
@@ -228,7 +228,7 @@ def run_winchocp(objective: str, changed: float):
     """Rows of winchocp: the uniform NLP (as Opti: one solve, then a re-solve from the
     previous solution) and the full optimize() method; each re-solve is optimize() (or the
     NLP) for Mmax = ``changed`` started from the Mmax = 80 solution, like Opti's."""
-    from winchocp.ocp.driver import _setup
+    from winchocp.ocp.problem import build_problem
 
     params = {} if objective == "time" else {"T": T_EFFORT}
     rows = []
@@ -239,8 +239,8 @@ def run_winchocp(objective: str, changed: float):
     arcs = [ocp_parts.Arc(0, N, "free")]
     tr = collocation.transcription("ex1", MODEL.option_key({}), objective, arcs, DEGREE)
     fr = [np.full(N, 1.0 / N)]
-    prob = _setup("ex1", objective, {**params, "Mmax": changed}, None).prob()
-    base = _setup("ex1", objective, params, None).prob()
+    prob = build_problem("ex1", objective, {**params, "Mmax": changed}, None).prob()
+    base = build_problem("ex1", objective, params, None).prob()
     sol0 = tr.solve(base, fr, tr.initial(_grid_guess(res), [res.T], fr, base))
     times = []
     for _ in range(REPEAT):
@@ -334,14 +334,16 @@ def derivative_paths(sizes):
     interval, the default; ``sx``: the NLP expanded to SX; ``mx``: CasADi's AD of the mapped
     MX graph), solved from the simulated guess: build time, IPOPT time per iteration."""
     from winchocp.ocp.guess import simulated_guess
-    from winchocp.ocp.driver import _phase_split, _setup, _uniform
+    from winchocp.ocp.problem import build_problem
+    from winchocp.ocp.solves import phase_split
+    from winchocp.ocp.structure import uniform_fractions
 
-    pr = _setup("ex1", "time", None, None)
+    pr = build_problem("ex1", "time", None, None)
     guess = simulated_guess(pr)
     rows = []
     for n in sizes:
-        arcs, durs = _phase_split(pr, guess, n, "free")
-        fr = _uniform(arcs)
+        arcs, durs = phase_split(pr, guess, n, "free")
+        fr = uniform_fractions(arcs)
         row = dict(intervals=n)
         for der in ("assembled", "sx", "mx"):
             build, tr = _timed(lambda: collocation.Transcription("ex1", pr.option_key, "time", arcs,

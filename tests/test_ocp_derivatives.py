@@ -1,10 +1,13 @@
-"""The assembled Jacobian and Hessian of the collocation NLP equal CasADi's own."""
+"""The assembled Jacobian and Hessian of the collocation NLP equal CasADi's own; the Radau
+IIA nodes, derivative matrix and weights equal an exact construction."""
+from fractions import Fraction
+
 import casadi as ca
 import numpy as np
 import pytest
 
 from winchocp.ocp.transcription import Transcription
-from winchocp.ocp.parts import Arc
+from winchocp.ocp.parts import Arc, radau
 from winchocp.models import get_model
 
 
@@ -38,3 +41,44 @@ def test_assembled_derivatives_match_casadi(case, objective, arcs, rate):
         H, Hr = hess(wv, pv, lf, lg), ref_H(wv, pv, lf, lg)
         scale = max(1.0, float(ca.norm_inf(Hr)))
         assert float(ca.norm_inf(ca.densify(H) - ca.densify(Hr))) <= 1e-10 * scale
+
+
+def _exact_lagrange(tau):
+    """The derivative of each Lagrange polynomial of the nodes ``tau`` at tau[1:], and its
+    integral over [0, 1] (for tau[1:]), in exact rational arithmetic from the double nodes."""
+    t = [Fraction(x) for x in tau]
+    n = len(t)
+    C, B = np.zeros((n, n - 1)), np.zeros(n - 1)
+    for i in range(n):
+        coeff = [Fraction(1)]                    # ascending powers of L_i
+        for k in range(n):
+            if k != i:
+                new = [Fraction(0)] * (len(coeff) + 1)
+                for q, c in enumerate(coeff):
+                    new[q + 1] += c / (t[i] - t[k])
+                    new[q] -= t[k] * c / (t[i] - t[k])
+                coeff = new
+        for j in range(1, n):
+            C[i, j - 1] = float(sum(q * c * t[j] ** (q - 1) for q, c in enumerate(coeff) if q))
+        if i:
+            B[i - 1] = float(sum(c / (q + 1) for q, c in enumerate(coeff)))
+    return C, B
+
+
+@pytest.mark.parametrize("degree", range(1, 10))
+def test_radau_matrices(degree):
+    """Nodes: 0 and the roots of P_d(2s - 1) - P_(d-1)(2s - 1) (Legendre polynomials), the
+    last one 1; C and B as the Lagrange polynomials of those nodes give them (to the
+    round-off of either construction, which grows with the degree).  B integrates the
+    polynomials of the d + 1 nodes, 0 included: from d = 2 on it is the Radau quadrature
+    (the weights sum to 1; exact to degree 2 d - 2 >= d, so the polynomial of node 0
+    integrates to 0); at d = 1 it is 1/2."""
+    tau, C, B = radau(degree)
+    shifted = np.polynomial.legendre.Legendre.basis(degree) - np.polynomial.legendre.Legendre.basis(degree - 1)
+    roots = np.sort((np.real(shifted.roots()) + 1) / 2)
+    assert tau[0] == 0.0 and tau[-1] == 1.0
+    assert np.allclose(tau[1:], roots, rtol=0, atol=1e-12)
+    C_ref, B_ref = _exact_lagrange(tau)
+    tol = 1e-13 if degree <= 6 else 1e-11
+    assert C.shape == (degree + 1, degree) and np.abs(C - C_ref).max() <= tol * np.abs(C_ref).max()
+    assert np.abs(B - B_ref).max() <= tol and abs(B.sum() - (1.0 if degree > 1 else 0.5)) <= tol

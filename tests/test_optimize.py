@@ -110,7 +110,7 @@ def _check_verified(res, tol=1e-6):
 def test_time_case1_equals_the_true_optimum():
     T_ref, ts_ref = reference_time()
     res = optimize("ex1", "time")
-    assert abs(res.T - T_ref) / T_ref < 1e-6
+    assert abs(res.T - T_ref) / T_ref < 1.5e-10  # docs: "agrees to 1e-10"; measured 1.01e-10
     assert res.converged
     assert [a[0] for a in res.arcs] == ["upper", "taut"]
     assert len(res.switching_times) == 1
@@ -136,7 +136,7 @@ def test_time_with_speed_bound_has_a_cruise_arc():
     T_ref = reference_time_vmax(v_max)
     res = optimize("ex1", "time", params={"v_max": v_max})
     assert [a[0] for a in res.arcs] == ["upper", "speed", "taut"]
-    assert abs(res.T - T_ref) / T_ref < 1e-6
+    assert abs(res.T - T_ref) / T_ref < 1.5e-10  # docs: 1e-10; measured 1.48e-10
     _check_verified(res)
 
 
@@ -200,16 +200,17 @@ def test_effort_case1_T15_matches_the_optimality_conditions():
     # tell the control's true end (closed form) to well within state_tol (it reported 2.3e-6
     # m, its own error, and called the optimum unconfirmed)
     x_T, v_T = _case1_exact_replay(*res.torque_schedule())
-    assert abs(res.verification.x_error - abs(x_T - 20.0)) < 2e-8
+    assert abs(res.verification.x_error - abs(x_T - 20.0)) < 9.5e-9  # docs: 9e-9 m; measured 9.04e-9
     assert abs(res.verification.v_error - abs(v_T)) < 2e-8
     assert res.converged and res.status == "optimal"
-    assert abs(res.objective_value - J_ref) / J_ref < 1e-5
+    # docs: 1e-6 with a piecewise-constant torque on 800 intervals; measured 1.04e-6
+    assert abs(res.objective_value - J_ref) / J_ref < 1.5e-6
     assert res.objective_value >= J_ref * (1 - 1e-9)         # a restricted control class
     # the torque is at its bound until the junction of the reference; the reported switch
     assert np.all(res.sample("M", np.linspace(0.0, 0.95 * ts_ref, 20)) > MMAX - 1e-4)
     assert len(res.switching_times) == 1 and abs(res.switching_times[0] - ts_ref) < 1e-3
     lin = optimize("ex1", "effort", params={"T": 15.0}, control="linear", verify_result=False)
-    assert abs(lin.objective_value - J_ref) / J_ref < 1e-7
+    assert abs(lin.objective_value - J_ref) / J_ref < 3.5e-9  # docs: 3.5e-9; measured 3.36e-9
 
 
 @pytest.mark.parametrize("case", ["ex1", "ex2", "ex3", "ex4"])
@@ -253,7 +254,7 @@ def test_convergence_rates_with_mesh_size():
     assert -1.25 < rate_T < -0.8, rate_T
     assert -2.3 < rate_J < -1.7, rate_J
     refined = optimize("ex1", "time", intervals=25, verify_result=False)
-    assert abs(refined.T - T_ref) / T_ref < 1e-8 < eT[-1] / T_ref
+    assert abs(refined.T - T_ref) / T_ref < 1.5e-10 < eT[-1] / T_ref  # docs: 1e-10; measured 1.01e-10
 
 
 def test_two_phase_case2_switches_where_the_rope_leaves_the_ground():
@@ -308,7 +309,7 @@ def test_peak_case1_has_a_short_slack_limited_arc():
     P_ref, sw_ref = reference_peak(8.0)
     res = optimize("ex1", "peak")                     # default T = 8 s
     assert res.T == 8.0 and [a[0] for a in res.arcs] == ["upper", "taut", "lower"]
-    assert abs(res.objective_value - P_ref) / P_ref < 1e-8
+    assert abs(res.objective_value - P_ref) / P_ref < 1e-10  # docs: 1e-10; measured 5.7e-12
     assert np.allclose(res.switching_times, sw_ref, atol=1e-6)
     _check_verified(res)
 
@@ -546,13 +547,13 @@ def test_failed_first_solve_without_a_minimum_time_is_explained(monkeypatch):
     formatted None (TypeError; an audit: peak T = 8 with taut_margin = 9.8)."""
     from types import SimpleNamespace
 
-    from winchocp.ocp.problem import _setup
+    from winchocp.ocp.problem import build_problem
 
-    opt = importlib.import_module("winchocp.ocp.driver")
-    monkeypatch.setattr(opt, "_min_time", lambda *args, **kwargs: None)
+    solves = importlib.import_module("winchocp.ocp.solves")
+    monkeypatch.setattr(solves, "min_time", lambda *args, **kwargs: None)
     log = SimpleNamespace(message="")
-    pr = _setup("ex1", "effort", {"T": 8.0}, None)
-    opt._explain_failure(pr, SimpleNamespace(status="Infeasible_Problem_Detected"), 100, 3, log)
+    pr = build_problem("ex1", "effort", {"T": 8.0}, None)
+    solves.explain_failure(pr, SimpleNamespace(status="Infeasible_Problem_Detected"), 100, 3, log)
     assert "IPOPT found no feasible point" in log.message
 
 
@@ -570,12 +571,13 @@ def test_a_close_re_solve_restarts_the_arc_structure(monkeypatch):
     assert far.history[0]["stage"] == "uniform"
     assert abs(far.T - reference_time(65.0)[0]) / far.T < 1e-9
     # a structure that moved with the numbers is read afresh
-    opt = importlib.import_module("winchocp.ocp.driver")
-    pr = opt._setup("ex1", "time", {"Mmax": 66.0}, None)
+    solves = importlib.import_module("winchocp.ocp.solves")
+    from winchocp.ocp.problem import build_problem
+    pr = build_problem("ex1", "time", {"Mmax": 66.0}, None)
     key = (pr.case, pr.option_key, pr.objective, "constant", 100, 3, pr.modes)
-    assert opt._warm_structured_solve(pr, key, 3, 100, opt._Log()) is not None  # (the entry is there)
-    monkeypatch.setattr(opt, "_structure", lambda pr, sol, degree: [(0, "free", 0.0, 1.0, 1)])
-    assert opt._warm_structured_solve(pr, key, 3, 100, opt._Log()) is None
+    assert solves.warm_structured_solve(pr, key, 3, 100, solves.SolveLog()) is not None  # (the entry is there)
+    monkeypatch.setattr(solves, "detect_structure", lambda pr, sol, degree: [(0, "free", 0.0, 1.0, 1)])
+    assert solves.warm_structured_solve(pr, key, 3, 100, solves.SolveLog()) is None
     monkeypatch.undo()
     # a bang or boundary arc keeps its kind in the old NLP even where it vanishes: the speed
     # arc of v_max = 12.6 m/s shrank to 5 us at 13.5 m/s (the peak speed is 12.89 m/s) and
@@ -591,7 +593,7 @@ def test_a_close_effort_re_solve_simulates_no_guess(monkeypatch):
     minimum-time estimate that checks T) from their last solutions without simulating an
     initial guess; it reaches the optimum a fresh solve reaches, against the independent
     Pontryagin reference."""
-    winchocp_opt = importlib.import_module("winchocp.ocp.driver")
+    winchocp_opt = importlib.import_module("winchocp.ocp.solves")
     kw = dict(control="linear", refine=False, verify_result=False)
     optimize("ex1", "effort", params={"T": 8.0}, **kw)
     calls = []
@@ -615,9 +617,10 @@ def test_the_coarse_minimum_time_estimate_is_the_uniform_time_optimum():
     """The check of a fixed T solves the time-optimal problem on 10 uniform intervals
     directly: the same T as optimize('time', intervals=10, refine=False), above the true
     minimum time."""
-    opt = importlib.import_module("winchocp.ocp.driver")
-    pr = opt._setup("ex1", "effort", {"T": 8.0, "Mmax": 75.0}, None)
-    est = opt._min_time(pr, 10, 3, refine=False)
+    solves = importlib.import_module("winchocp.ocp.solves")
+    from winchocp.ocp.problem import build_problem
+    pr = build_problem("ex1", "effort", {"T": 8.0, "Mmax": 75.0}, None)
+    est = solves.min_time(pr, 10, 3, refine=False)
     ref = optimize("ex1", "time", params={"Mmax": 75.0}, intervals=10, refine=False, verify_result=False)
     assert abs(est - ref.T) < 1e-9 * ref.T
     assert est > reference_time(75.0)[0]
@@ -636,11 +639,11 @@ def test_a_failed_restart_is_not_tried_twice(monkeypatch):
 
     def solve(self, prob, fracs, w0, warm=None):   # every restart fails, and leaves no trace
         calls.append((self.objective, warm is not None))
-        last = self._last
+        last = self.memory.last
         sol = real(self, prob, fracs, w0, warm)
         if warm is None:
             return sol
-        self._last = last
+        self.memory.last = last
         return replace(sol, success=False, status="Restoration_Failed")
 
     monkeypatch.setattr(collocation.Transcription, "solve", solve)
@@ -648,3 +651,41 @@ def test_a_failed_restart_is_not_tried_twice(monkeypatch):
     assert calls == [("time", True), ("time", False), ("effort", True), ("effort", False)]
     J_ref, _ = reference_effort(8.0, 78.0)
     assert again.status == "optimal" and abs(again.objective_value - J_ref) / J_ref < 2e-4
+
+
+def test_a_model_registered_from_outside_is_optimized():
+    """A copy of case 1 registered under another name, declaring no default final time:
+    ``effort`` and ``peak`` then run over twice the minimum hoisting time, and all three
+    objectives meet the independent references of case 1."""
+    import winchocp
+    from winchocp.models.circumferential import Circumferential
+    from winchocp.ocp import DEFAULT_T, default_T
+
+    class Copy(Circumferential):
+        name = "ex5"
+        aliases = ()
+        ocp_T = None
+
+    winchocp.register_model(Copy)
+    try:
+        assert default_T("ex5") is None and "ex5" not in DEFAULT_T and DEFAULT_T["ex1"] == 8.0
+        T_ref, ts_ref = reference_time()
+        res = optimize("ex5", "time")
+        assert res.case == "ex5" and [a[0] for a in res.arcs] == ["upper", "taut"]
+        assert abs(res.T - T_ref) / T_ref < 1.5e-10 and abs(res.switching_times[0] - ts_ref) < 1e-6
+        _check_verified(res)
+        T = 2 * res.T
+        J_ref, _ = reference_effort(T)
+        eff = optimize("ex5", "effort")
+        assert abs(eff.T - 2 * T_ref) < 1e-8 and abs(eff.objective_value - J_ref) / J_ref < 1e-5
+        _check_verified(eff)
+        P_ref, sw_ref = reference_peak(eff.T)
+        peak = optimize("ex5", "peak")
+        assert peak.T == eff.T and [a[0] for a in peak.arcs] == ["upper", "taut", "lower"]
+        assert abs(peak.objective_value - P_ref) / P_ref < 1e-8
+        _check_verified(peak)
+        with pytest.raises(InfeasibleError, match=r"\(m g r for case ex5\): the rope cannot be lifted"):
+            optimize("ex5", "time", params={"Mmax": m * g * r})
+    finally:
+        winchocp.unregister_model("ex5")
+        winchocp.clear_caches()

@@ -1,7 +1,7 @@
 """Jacobian and Hessian of the collocation NLP assembled from per-interval SX derivatives.
 
 The collocation equations of an arc are one SX function of one interval mapped over the
-arc's mesh (:func:`winchocp.ocp_parts.interval_function`).  CasADi's own derivatives of
+arc's mesh (:func:`winchocp.ocp.parts.interval_function`).  CasADi's own derivatives of
 that mapped MX graph propagate seeds through the whole map (several sweeps over every
 interval per Jacobian) and its SX expansion inlines every interval (a build time growing
 with the mesh).  Here instead the Jacobian and the Hessian of the Lagrangian of ONE interval

@@ -1,7 +1,7 @@
 """Initial guesses of the optimal-control NLPs.
 
 A constant torque that reaches the target, simulated with IDAS and stretched to a fixed T
-(the first solve of :func:`winchocp.optimize.optimize`), or the interpolant of a previous
+(the first solve of :func:`winchocp.optimize`), or the interpolant of a previous
 solution over all its collocation nodes (every later solve).
 """
 from __future__ import annotations

@@ -8,17 +8,22 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ParameterError
-from .structure import INTERIOR_KINDS, _labels
+from .arcs import arc_kind
 from .parts import Solution, lagrange_matrix
 from .problem import Problem
-from .verify import bound_torque as _bound_torque, p_full as _p_full
+from .structure import interval_labels
 
 # ---------------------------------------------------------------------------------------
 # the result
 # ---------------------------------------------------------------------------------------
-def _result(cls, pr, tr, sol, degree, refinements, iterations, wall, ipopt_s, ver, converged,
-            tols, history, message):
-    from ..results.optimal import MeshInfo, Verification
+def optimal_result(cls, pr, tr, sol, degree, refinements, iterations, wall, ipopt_s, ver, converged,
+                   tols, history, message):
+    """The result of class ``cls`` (:class:`~winchocp.results.OptimalResult`) of problem
+    ``pr`` from the solution ``sol`` of transcription ``tr``, with what the stages of
+    :func:`winchocp.optimize` report: the mesh refinements, IPOPT's iterations and time
+    (``ipopt_s``, s) and the wall time (s), the verification ``ver``, whether it converged,
+    the tolerances met, the history and the message."""
+    from ..results import MeshInfo, Verification
 
     tau = tr.tau
     d = degree
@@ -54,8 +59,7 @@ def _result(cls, pr, tr, sol, degree, refinements, iterations, wall, ipopt_s, ve
     verification = Verification(x_error=float(ver["x_error"]), v_error=float(ver["v_error"]),
                                 max_path_violation=float(ver["max_path_violation"]),
                                 message=str(ver.get("failure", "")))
-    Mb = _bound_torque(pr, sol)
-    sampler = _Sampler(pr, sol, tau, Mb)
+    sampler = _Sampler(pr, sol, tau, pr.bound_torque(sol))
     return cls(case=pr.case, objective=pr.objective, status=status, T=float(sol.T),
                objective_value=float(sol.objective), iterations=int(iterations),
                solve_s=float(wall), ipopt_s=float(ipopt_s), switching_times=switching, mesh=mesh,
@@ -65,23 +69,32 @@ def _result(cls, pr, tr, sol, degree, refinements, iterations, wall, ipopt_s, ve
                tolerances=tols, history=tuple(history), message=message, _sampler=sampler)
 
 
+def _bang_sign(pair: tuple[str, str]) -> float:
+    """For interval labels (interior, bang) or (bang, interior): the bang's sign; else 0."""
+    first, second = (arc_kind(label) for label in pair)
+    if first.interior == second.interior:
+        return 0.0
+    return second.sign if first.interior else first.sign
+
+
 def _bound_exits(pr: Problem, sol: Solution, degree: int) -> list[float]:
     """Where the torque of an interior arc leaves (or reaches) its bound: the line through
     the next three interior interval values, at their midpoints, meets the bound."""
-    Mb = _bound_torque(pr, sol)
+    Mb = pr.bound_torque(sol)
     out = []
     for a in sol.arcs:
-        if a.arc.kind not in INTERIOR_KINDS or a.n < 4:
+        if not a.arc.spec.interior or a.n < 4:
             continue
-        labels = _labels(pr, a, Mb, degree)
+        labels = interval_labels(pr, a, Mb, degree)
         b = a.breaks
         mid = 0.5 * (b[:-1] + b[1:])
         for k in range(a.n - 1):
-            pair = (labels[k], labels[k + 1])
-            if "free" not in pair or pair[0] == pair[1] or not set(pair) <= {"free", "upper", "lower"}:
+            sign = _bang_sign((labels[k], labels[k + 1]))
+            if sign == 0.0:
                 continue
-            bound = Mb if "upper" in pair else -Mb
-            idx = list(range(k + 1, min(k + 4, a.n))) if pair[0] != "free" else list(range(max(k - 2, 0), k + 1))
+            bound = sign * Mb
+            leaving = not arc_kind(labels[k]).interior   # from the bound into the interior
+            idx = list(range(k + 1, min(k + 4, a.n))) if leaving else list(range(max(k - 2, 0), k + 1))
             if len(idx) < 2:
                 continue
             slope, icpt = np.polyfit(mid[idx], a.M[idx, 0], 1)
@@ -92,8 +105,9 @@ def _bound_exits(pr: Problem, sol: Solution, degree: int) -> list[float]:
 
 
 def _outputs_at(pr: Problem, t, x, v, S, M, mode) -> dict:
+    """The model's outputs at the points (t, x, v, S, M, mode), by name."""
     F = pr.F
-    P = np.vstack([_p_full(pr, M, 0)[:-1], mode[None, :]])
+    P = np.vstack([pr.p_columns(M, 0)[:-1], mode[None, :]])
     out = np.asarray(F.outputs.map(t.size)(t[None, :], np.vstack([x, v]), S[None, :], P))
     return {name: out[i] for i, name in enumerate(F.names)}
 
@@ -130,12 +144,12 @@ class _Sampler:
             L = lagrange_matrix(self.tau, np.array([s]))[0]
             X = a.X[:, k * d: k * d + d + 1]
             x[i], v[i] = X @ L
-            M[i] = a.M[k] @ L if a.arc.kind not in ("free", "upper", "lower") else a.M[k, 0]
+            M[i] = a.arc.spec.sample_torque(a.M[k], L)
             mode[i] = a.arc.mode
         if name in ("x", "v", "M", "mode"):
             return {"x": x, "v": v, "M": M, "mode": mode}[name]
         F = pr.F
-        P = np.vstack([_p_full(pr, M, 0)[:-1], mode[None, :]])
+        P = np.vstack([pr.p_columns(M, 0)[:-1], mode[None, :]])
         S = np.asarray(F.tension.map(t.size)(t[None, :], np.vstack([x, v]), 0.0, P)).ravel()
         if name == "S":
             return S

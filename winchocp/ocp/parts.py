@@ -1,20 +1,18 @@
-"""The pieces of a Radau collocation (:mod:`winchocp.collocation`): arcs and their kinds,
-Radau IIA nodes and Lagrange matrices, the DAE as CasADi functions of the transcription,
-the equations of one collocation interval, and the containers of a solution.
+"""The pieces of the Radau collocation (:mod:`winchocp.ocp.transcription`): arcs, Radau IIA
+nodes and Lagrange matrices, the DAE as CasADi functions of the transcription, the equations
+of one collocation interval, and the containers of a solution.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import Any, Mapping
 
 import casadi as ca
 import numpy as np
 
-from ..caching import cleared_with_the_others
+from ..caching import memoized
 from ..models import get_model
-
-KINDS = ("free", "linear", "upper", "lower", "taut", "speed")
+from .arcs import ARC_KINDS, ArcKind
 
 
 #: The objectives of :func:`winchocp.optimize`.
@@ -23,44 +21,40 @@ OBJECTIVES = ("time", "effort", "peak")
 
 @dataclass(frozen=True)
 class Arc:
-    """One arc of the transcription: model ``mode``, number of ``intervals``, torque ``kind``."""
+    """One arc of the transcription: model ``mode``, number of ``intervals``, torque ``kind``
+    (a name of :data:`~winchocp.ocp.arcs.ARC_KINDS`).  Hashable: it keys the NLP cache."""
 
     mode: int
     intervals: int
     kind: str = "free"
 
     def __post_init__(self):
-        if self.kind not in KINDS:
-            raise ValueError(f"arc kind {self.kind!r} not in {KINDS}")
+        if self.kind not in ARC_KINDS:
+            raise ValueError(f"arc kind {self.kind!r} not in {tuple(ARC_KINDS)}")
         if self.intervals < 1:
             raise ValueError("an arc needs at least one interval")
 
     @property
-    def algebraic_control(self) -> bool:
-        return self.kind in ("taut", "speed")
+    def spec(self) -> ArcKind:
+        """The :class:`~winchocp.ocp.arcs.ArcKind` of :attr:`kind`."""
+        return ARC_KINDS[self.kind]
 
 
-@lru_cache(maxsize=None)
+@memoized("Radau matrices", 16)
 def radau(degree: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Radau IIA nodes ``tau`` (with 0 prepended), derivative matrix, quadrature weights.
+    """Radau IIA nodes ``tau`` (with 0 prepended, d + 1), derivative matrix ``C``
+    (d + 1 x d) and quadrature weights ``B`` (d), from CasADi's ``collocation_points`` and
+    ``collocation_coeff``.
 
-    ``C[i, j]`` is the derivative at ``tau[j]`` of the Lagrange polynomial of node ``i``
-    (``j = 1..d`` are the collocation points); ``B[j-1]`` integrates over [0, 1].
+    ``C[i, j]`` is the derivative at the collocation point ``tau[j + 1]`` of the Lagrange
+    polynomial of node ``tau[i]``; ``B[j]`` integrates the polynomial of ``tau[j + 1]`` over
+    [0, 1].  (The continuity coefficients ``collocation_coeff`` also returns are the values
+    at 1, the unit vector of the last node, since the last Radau point is 1.)
     """
-    tau = np.array([0.0] + list(ca.collocation_points(degree, "radau")))
-    d = degree
-    C = np.zeros((d + 1, d + 1))
-    B = np.zeros(d)
-    for i in range(d + 1):
-        coeff = np.array([1.0])
-        for k in range(d + 1):
-            if k != i:
-                coeff = np.convolve(coeff, [1.0, -tau[k]]) / (tau[i] - tau[k])
-        pder = np.polyder(coeff)
-        C[i, :] = np.polyval(pder, tau)
-        if i > 0:
-            B[i - 1] = np.polyval(np.polyint(coeff), 1.0)
-    return tau, C, B
+    points = ca.collocation_points(degree, "radau")
+    C, _D, B = ca.collocation_coeff(points)
+    tau = np.array([0.0] + list(points))
+    return tau, np.array(ca.DM(C)), np.array(ca.DM(B)).ravel()
 
 
 def lagrange_matrix(tau: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -116,8 +110,7 @@ class DaeFunctions:
         return ca.vertcat(*rows)
 
 
-@cleared_with_the_others
-@lru_cache(maxsize=None)
+@memoized("OCP DAE functions", 64)
 def dae_functions(case: str, option_key: tuple) -> DaeFunctions:
     model = get_model(case)
     return DaeFunctions(model, dict(option_key))
@@ -128,8 +121,7 @@ def dae_functions(case: str, option_key: tuple) -> DaeFunctions:
 # ---------------------------------------------------------------------------------------
 
 
-@cleared_with_the_others
-@lru_cache(maxsize=None)
+@memoized("collocation intervals", 256)
 def interval_function(case: str, option_key: tuple, degree: int, mode: int) -> ca.Function:
     """The equations of one collocation interval as an SX function (mapped over a mesh).
 
@@ -150,7 +142,7 @@ def interval_function(case: str, option_key: tuple, degree: int, mode: int) -> c
     p0 = F.p_matrix(phys, M0, mode, 1)
     ode_c, alg_c, taut_c, a_c, guard_c = F.point.map(d)(tc, Xc, Sc, pc)
     _, alg_0, taut_0, a_0, _ = F.point(t0, xs, S0, p0)
-    coll = ca.mtimes(ca.horzcat(xs, Xc), ca.DM(C[:, 1:])) - h * ode_c
+    coll = ca.mtimes(ca.horzcat(xs, Xc), ca.DM(C)) - h * ode_c
     return ca.Function(
         f"interval_{case}_{mode}", [xs, Xc, Sc, S0, Mc, M0, t0, h, phys],
         [coll, alg_c, alg_0, taut_c, taut_0, a_c, a_0, guard_c],

@@ -1,6 +1,6 @@
 """The optimal-control problem as the user states it: parameters, defaults and checks.
 
-:func:`_setup` turns ``optimize``'s arguments into a checked :class:`Problem` (the model,
+:func:`build_problem` turns ``optimize``'s arguments into a checked :class:`Problem` (the model,
 its DAE functions, the parameter values, bounds and targets) and explains infeasible
 requests before any NLP is built: a torque bound at or below the holding torque, a target
 outside [0, l], an initial speed above ``v_max``.
@@ -8,21 +8,44 @@ outside [0, l], an initial speed above ``v_max``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any, Mapping
+from dataclasses import dataclass, replace
+from typing import Any, Iterator, Mapping
 
 import numpy as np
 
 from .parts import OBJECTIVES, dae_functions
 from .. import checks
 from ..errors import InfeasibleError, ParameterError
-from ..models import get_model
+from ..models import MODELS, get_model
 
 #: Torque bound used when ``Mmax`` is not given (N m), for every case.
 DEFAULT_MMAX = 80.0
-#: Final time of ``effort`` and ``peak`` when ``T`` is not given (s); feasible at the paper's
-#: data and ``Mmax`` = 80 (the minimum times are about 3.33, 7.70, 3.64 and 2.20 s).
-DEFAULT_T = {"ex1": 8.0, "ex2": 15.0, "ex3": 6.0, "ex4": 5.0}
+
+
+class _DeclaredFinalTimes(Mapping):
+    """The default final times (s) of ``effort`` and ``peak`` of the registered models that
+    declare one (:attr:`winchocp.models.Model.ocp_T`), by case name; read-only, and always
+    those of the models registered now."""
+
+    def __getitem__(self, name: str) -> float:
+        T = MODELS[name].ocp_T
+        if T is None:
+            raise KeyError(name)
+        return T
+
+    def __iter__(self) -> Iterator[str]:
+        return (name for name, model in MODELS.items() if model.ocp_T is not None)
+
+    def __len__(self) -> int:
+        return sum(1 for _ in self)
+
+    def __repr__(self) -> str:
+        return repr(dict(self))
+
+
+#: Final time of ``effort`` and ``peak`` when ``T`` is not given (s), per case that declares
+#: one; a model without one gets twice its minimum hoisting time (:func:`default_T`).
+DEFAULT_T: Mapping[str, float] = _DeclaredFinalTimes()
 
 
 # ---------------------------------------------------------------------------------------
@@ -40,7 +63,7 @@ MAX_DURATION = 1e4
 
 #: name -> (unit, default, description, checker)
 OCP_PARAMETERS = {
-    # (an upper end: Mmax = 1e300 overflowed the objective's scale Mmax^2 T)
+    # (an upper end: Mmax = 1e300 overflows the objective's scale Mmax^2 T)
     "Mmax": ("N m", DEFAULT_MMAX, "torque bound, |M| <= Mmax",
              _number("Mmax", 0.0, True, "a number with 0 < Mmax < 1e100 N m", high=1e100)),
     "T": ("s", None, "final time of objectives effort and peak (default per case)",
@@ -60,7 +83,7 @@ OCP_PARAMETERS = {
 def check_request(case, objective: str, params: Mapping[str, Any] | None = None) -> None:
     """Check an optimal-control request as :func:`winchocp.optimize` does (names, ranges,
     relations, feasibility); raises ParameterError or InfeasibleError, returns nothing."""
-    _setup(case, objective, params, None)
+    build_problem(case, objective, params, None)
 
 
 def ocp_parameters(case: str | None = None) -> list[dict]:
@@ -68,21 +91,25 @@ def ocp_parameters(case: str | None = None) -> list[dict]:
     out = []
     for name, (unit, default, text, _) in OCP_PARAMETERS.items():
         if name == "T" and case is not None:
-            default = DEFAULT_T[get_model(case).name]
+            default = default_T(case)
         if name == "target" and case is not None:
             default = get_model(case).defaults()["l"]
         out.append(dict(name=name, unit=unit, default=default, description=text))
     return out
 
 
-def default_T(case: str) -> float:
-    """The default final time of ``effort`` and ``peak`` for a case (s)."""
-    return DEFAULT_T[get_model(case).name]
+def default_T(case: str) -> float | None:
+    """The default final time of ``effort`` and ``peak`` for a case (s), as its model
+    declares it; None for a model that declares none: :func:`winchocp.optimize` then takes
+    twice the minimum hoisting time of the problem (at its ``Mmax``, target and bounds)."""
+    return get_model(case).ocp_T
 
 
 @dataclass
 class Problem:
-    """A checked optimal-control request (internal)."""
+    """A checked optimal-control request (:func:`build_problem`): the model, parameter
+    values and options, the bounds (N m, N/kg, m/s, N m/s), the target (m), the final time
+    (s; None for ``time``), the mode of each phase and the holding torque at x0 (N m)."""
 
     case: str
     model: Any
@@ -108,6 +135,7 @@ class Problem:
         return self.model.p_vector(self.values, 0)[:-1]
 
     def prob(self, **over) -> dict:
+        """The numbers of the problem as the transcription takes them (``over`` replaces some)."""
         v = self.values
         out = dict(Mmax=self.Mmax, x0=v["x0"], v0=v["v0"], taut_margin=self.margin,
                    x_lo=0.0, x_hi=v["l"], d_min=1e-9, d_max=MAX_DURATION, target=self.target,
@@ -116,6 +144,21 @@ class Problem:
                               "peak": self.Mmax}[self.objective])
         out.update(over)
         return out
+
+    def bound_torque(self, sol) -> float:
+        """The torque bound (N m): Mmax, or the peak of solution ``sol`` for the ``peak``
+        objective."""
+        return sol.peak if self.objective == "peak" else self.Mmax
+
+    def p_columns(self, M, mode: int) -> np.ndarray:
+        """DAE parameter columns, one per torque in ``M`` (N m; a number: one column)."""
+        return self.model.p_matrix(self.values, M, mode)
+
+    def with_final_time(self, T: float) -> "Problem":
+        """The same problem with the fixed final time ``T`` (s), checked against the longest
+        hoist the transcription holds."""
+        _check_durations(T, self.v_max, abs(self.target - self.values["x0"]), len(self.modes))
+        return replace(self, T=T)
 
     def model_params(self, **over) -> dict:
         """Model parameters and options (the torque ``M`` only if given in ``over``)."""
@@ -170,23 +213,25 @@ def _check_reachable(model, values, options, Mmax: float, target: float) -> None
 
 
 def _check_no_crossing(model, values, options, Mmax: float, xs: float) -> None:
-    """Case 2 with x0 and the target on the same side of x = l - h is solved as one phase.
-    An initial speed that carries the rope end across l - h before the hardest braking
-    within Mmax can stop it needs the sequence there and back, which is not modelled:
-    refused with the reason."""
+    """A model with two modes, x0 and the target on the same side of the switch position
+    ``xs`` (m), is solved as one phase.  An initial speed that carries the rope across
+    ``xs`` before the hardest braking within Mmax can stop it needs the sequence there and
+    back, which is not modelled: refused with the reason."""
     from ..simulation import simulate
 
     v0 = values["v0"]
     run = simulate(model.name, {**values, **options, "M": -math.copysign(Mmax, v0)}, method="cvodes",
                    t_end=model.t_end, raise_on_failure=False)
-    switches = [e for e in run.events if e.name in ("ground_cleared", "ground_touched")]
+    mode_switches = {e.name for e in model.events if e.action == "switch"}
+    switches = [e for e in run.events if e.name in mode_switches]
     turned = np.flatnonzero(run.v * v0 <= 0.0)   # braked to a stop (v changes sign)
     t_stop = float(run.t[turned[0]]) if turned.size else math.inf
     if switches and switches[0].t < t_stop:
-        raise InfeasibleError("v0", f"v0 = {v0:g} m/s carries the rope across x = l - h = {xs:g} m "
-                              f"before a torque of {Mmax:g} N m can stop it, so the hoist would cross "
-                              "it and come back; optimize models at most one crossing (ground, then "
-                              "hanging, or back): start slower or farther from l - h")
+        first, second = model.modes[:2]
+        raise InfeasibleError("v0", f"v0 = {v0:g} m/s carries the rope across the mode switch at x = "
+                              f"{xs:g} m before a torque of {Mmax:g} N m can stop it, so the hoist would "
+                              f"cross it and come back; optimize models at most one crossing ({first}, then "
+                              f"{second}, or back): start slower or farther from x = {xs:g} m")
 
 
 def _check_durations(T: float | None, v_max: float | None, distance: float, phases: int) -> None:
@@ -208,10 +253,9 @@ def _check_durations(T: float | None, v_max: float | None, distance: float, phas
                               f"to the target take at v_max = {v_max:g} m/s")
 
 
-def _setup(case, objective, params, bounds) -> Problem:
-    if objective not in OBJECTIVES:
-        raise ParameterError("objective", f"{objective!r} is not an objective", " or ".join(OBJECTIVES))
-    model = get_model(case)
+def _merged_request(params, bounds) -> dict:
+    """``params`` and ``bounds`` as one mapping; a name in both, a bound that is none and
+    the torque ``M`` are refused."""
     merged = checks.mapping("params", params, "{'Mmax': 80}")
     for key, value in checks.mapping("bounds", bounds, "{'v_max': 2.0}").items():
         if key not in OCP_PARAMETERS:
@@ -223,29 +267,27 @@ def _setup(case, objective, params, bounds) -> Problem:
     if "M" in merged:
         raise ParameterError("M", "the torque is the control of the optimal-control problem; "
                              "bound it with Mmax", "Mmax, T, target, taut_margin, v_max, dM_max")
-    extra = {name: spec[3] for name, spec in OCP_PARAMETERS.items()}
-    values, options = model.resolve(merged, extra=extra, hidden=("M",))
-    ocp = {name: values.pop(name) for name in list(values) if name in OCP_PARAMETERS}
-    l = values["l"]
-    target = ocp.get("target", l)
-    if not 0.0 <= target <= l:
-        raise ParameterError("target", f"{target!r} is outside the rope", f"0 <= target <= l = {l:g} m")
-    Mmax = ocp.get("Mmax", DEFAULT_MMAX)
-    margin = ocp.get("taut_margin", 0.0)
-    v_max, dM_max = ocp.get("v_max"), ocp.get("dM_max")
-    x0, v0 = values["x0"], values["v0"]
-    if objective == "time":
-        if "T" in ocp:
-            raise ParameterError("T", "the final time is the objective of 'time'; T applies to "
-                                 "effort and peak")
-        if target == x0 and v0 == 0.0:
-            raise ParameterError("target", f"equals x0 = {x0:g} m with v0 = 0: nothing to hoist",
-                                 f"a target other than x0, in [0, {l:g}] m")
-        T = None
-    else:
-        T = ocp.get("T", DEFAULT_T[model.name])
-    dae = model.dae(options)
-    g = values["g"]
+    return merged
+
+
+def _final_time(model, objective: str, ocp: Mapping[str, Any], target: float, values) -> float | None:
+    """The fixed final time (s): T, else the model's :attr:`~winchocp.models.Model.ocp_T`
+    (None: resolved by :func:`winchocp.optimize`); None for ``time``, where T is refused."""
+    x0, v0, l = values["x0"], values["v0"], values["l"]
+    if objective != "time":
+        return ocp.get("T", model.ocp_T)
+    if "T" in ocp:
+        raise ParameterError("T", "the final time is the objective of 'time'; T applies to "
+                             "effort and peak")
+    if target == x0 and v0 == 0.0:
+        raise ParameterError("target", f"equals x0 = {x0:g} m with v0 = 0: nothing to hoist",
+                             f"a target other than x0, in [0, {l:g}] m")
+    return None
+
+
+def _check_start(values, margin: float, v_max: float | None) -> None:
+    """A taut-rope margin that forbids braking, and a start beyond the speed bound."""
+    g, v0 = values["g"], values["v0"]
     if margin >= g:
         raise InfeasibleError("taut_margin", f"S/ms >= {margin:g} N/kg >= g = {g:g} m/s^2 forbids "
                               "any deceleration of the hanging rope (a = S/ms - g >= 0): it "
@@ -253,14 +295,18 @@ def _setup(case, objective, params, bounds) -> Problem:
     if v_max is not None and abs(v0) > v_max:
         raise InfeasibleError("v_max", f"the initial speed |v0| = {abs(v0):g} m/s exceeds "
                               f"v_max = {v_max:g} m/s")
-    mode0 = dae.initial_mode(values, x0, v0, lambda: target - x0)
-    M_hold = _holding_torque(model, dae, values, mode0, x0)
+
+
+def _check_holding(model, dae, values, Mmax: float, target: float, M_hold: float) -> None:
+    """Mmax must exceed the holding torque at x0 to lift, and somewhere at or below the
+    target to pay out and come to rest there."""
+    x0, v0 = values["x0"], values["v0"]
     if target > x0 and v0 <= 0.0 and Mmax <= M_hold * (1 + 1e-12):   # round-off of m g r
-        extra_txt = {"ex1": " (m g r for case 1)", "ex2": " (m h g r / l for case 2)",
-                     "ex3": " (ms g r(x0) for case 3)", "ex4": " (ms g r0 for case 4)"}
+        hint = model.holding_torque_hint
+        hint = f" ({hint} for case {model.name})" if hint else ""
         raise InfeasibleError("Mmax", f"Mmax = {Mmax:g} N m does not exceed the torque needed to "
                               f"hold the rope at x0 = {x0:g} m, {M_hold:.6g} N m"
-                              f"{extra_txt.get(model.name, '')}: the rope cannot be lifted")
+                              f"{hint}: the rope cannot be lifted")
     if target < x0 or (target == x0 and v0 != 0.0):
         # paying out and coming to rest at the target needs a > 0 somewhere at or below it
         # (arriving from above, or turning back up below it): a torque above the smallest
@@ -276,24 +322,56 @@ def _setup(case, objective, params, bounds) -> Problem:
                                   f"the rope anywhere at or below the target x = {target:g} m (the "
                                   f"least, at x = {xs_[k]:.6g} m: {holds[k]:.6g} N m): a rope paid "
                                   "out to there cannot be brought to rest")
+
+
+def _phases(model, dae, values, options, Mmax: float, target: float, mode0: int) -> list[int]:
+    """The model mode of each phase: a second one where the hoist crosses the switch
+    position of a model with two modes (:meth:`~winchocp.models.Model.switch_position`)."""
+    modes = [mode0]
+    if dae.guard_function is None:
+        return modes
+    xs = model.switch_position(values)
+    if mode0 == 0 and target > xs:
+        modes.append(1)
+    elif mode0 == 1 and target < xs:
+        modes.append(0)
+    if values["v0"] != 0.0 and len(modes) == 1:
+        _check_no_crossing(model, values, options, Mmax, xs)
+    return modes
+
+
+def build_problem(case, objective: str, params, bounds) -> Problem:
+    """The checked :class:`Problem` of :func:`winchocp.optimize`'s arguments ``case``,
+    ``objective``, ``params`` and ``bounds``; raises ParameterError or InfeasibleError."""
+    if objective not in OBJECTIVES:
+        raise ParameterError("objective", f"{objective!r} is not an objective", " or ".join(OBJECTIVES))
+    model = get_model(case)
+    merged = _merged_request(params, bounds)
+    extra = {name: spec[3] for name, spec in OCP_PARAMETERS.items()}
+    values, options = model.resolve(merged, extra=extra, hidden=("M",))
+    ocp = {name: values.pop(name) for name in list(values) if name in OCP_PARAMETERS}
+    l = values["l"]
+    target = ocp.get("target", l)
+    if not 0.0 <= target <= l:
+        raise ParameterError("target", f"{target!r} is outside the rope", f"0 <= target <= l = {l:g} m")
+    Mmax = ocp.get("Mmax", DEFAULT_MMAX)
+    margin = ocp.get("taut_margin", 0.0)
+    v_max, dM_max = ocp.get("v_max"), ocp.get("dM_max")
+    x0, v0 = values["x0"], values["v0"]
+    T = _final_time(model, objective, ocp, target, values)
+    dae = model.dae(options)
+    _check_start(values, margin, v_max)
+    mode0 = dae.initial_mode(values, x0, v0, lambda: target - x0)
+    M_hold = _holding_torque(model, dae, values, mode0, x0)
+    _check_holding(model, dae, values, Mmax, target, M_hold)
     if (x0 == 0.0 and v0 < 0.0) or (x0 == l and v0 > 0.0):
         raise InfeasibleError("v0", f"v0 = {v0:g} m/s at x0 = {x0:g} m leaves the rope's range at "
                               f"once (0 <= x <= l = {l:g} m), whatever the torque")
     if target > x0:
         _check_reachable(model, values, options, Mmax, target)
-    modes = [mode0]
-    if dae.guard_function is not None:
-        xs = values["l"] - values["h"]     # case 2: the rope end leaves the ground at l - h
-        if mode0 == 0 and target > xs:
-            modes.append(1)
-        elif mode0 == 1 and target < xs:
-            modes.append(0)
-        if v0 != 0.0 and len(modes) == 1:
-            _check_no_crossing(model, values, options, Mmax, xs)
+    modes = _phases(model, dae, values, options, Mmax, target, mode0)
     _check_durations(T, v_max, abs(target - x0), len(modes))
     return Problem(case=model.name, model=model, objective=objective, values=values,
                    options=options, option_key=model.option_key(options), Mmax=Mmax, T=T,
                    target=target, margin=margin, v_max=v_max, dM_max=dM_max, modes=tuple(modes),
                    M_hold=M_hold)
-
-

@@ -1,10 +1,11 @@
 """Arc structure of an optimal hoist and the meshes of its arcs.
 
-From a first solve on a uniform mesh, every collocation interval is labelled -- torque at
-its upper or lower bound, a boundary arc of the taut-rope constraint (S/ms = taut_margin) or
-of the speed bound, or interior -- and runs of equal labels become arcs whose durations are
-then decision variables.  Interior arcs get meshes equidistributed for the torque's
-variation.
+From a first solve on a uniform mesh, every collocation interval is labelled with the name
+of an arc kind (:mod:`winchocp.ocp.arcs`) -- torque at its upper or lower bound, a boundary
+arc of the taut-rope constraint (S/ms = taut_margin) or of the speed bound, or interior
+(``free``) -- and runs of equal labels become arcs whose durations are then decision
+variables.  A structure is a list of ``(mode, label, t_start, t_end, intervals)``.
+Interior arcs get meshes equidistributed for the torque's variation.
 """
 from __future__ import annotations
 
@@ -13,26 +14,26 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
+from .arcs import CONTROL_KINDS, ConstantTorque, arc_kind
 from .parts import Arc, ArcSolution, Solution
-from .verify import bound_torque as _bound_torque
 
 if TYPE_CHECKING:
     from .problem import Problem
 
 #: Collocation intervals of each bang or boundary arc after the structure is detected.
 ARC_INTERVALS = 10
-INTERIOR_KINDS = ("free", "linear")
-#: ``control`` argument of optimize -> the kind of an interior arc
-CONTROL_KINDS = {"constant": "free", "linear": "linear"}
+#: the label of an interior interval (structure detection reads no finer distinction)
+INTERIOR = ConstantTorque.name
 
 
 # ---------------------------------------------------------------------------------------
 # arc structure
 # ---------------------------------------------------------------------------------------
-def _labels(pr: Problem, a: ArcSolution, Mb: float, d: int) -> list[str]:
-    """Per interval: ``upper``/``lower`` (torque at its bound), ``taut``, ``speed`` (the
-    constraint active at a node) or ``free`` (interior)."""
-    if a.arc.kind not in INTERIOR_KINDS:
+def interval_labels(pr: Problem, a: ArcSolution, Mb: float, d: int) -> list[str]:
+    """Per interval of arc ``a``: ``upper``/``lower`` (torque at its bound ``Mb``, N m),
+    ``taut``, ``speed`` (the constraint active at a node) or ``free`` (interior); an arc of
+    another than an interior kind is labelled with its kind."""
+    if not a.arc.spec.interior:
         return [a.arc.kind] * a.n
     tol_M = 1e-5 * max(Mb, 1.0)
     tol_taut = 1e-6
@@ -52,66 +53,17 @@ def _labels(pr: Problem, a: ArcSolution, Mb: float, d: int) -> list[str]:
             # (from rest at the start, to rest at the end) holds a junction instead
             out.append("speed")
         else:
-            out.append("free")
+            out.append(INTERIOR)
     return out
 
 
-def _structure(pr: Problem, sol: Solution, d: int) -> list[tuple[int, str, float, float, int]]:
-    """Arcs ``(mode, kind, t_start, t_end, stage-1 intervals)`` read from a solution."""
-    Mb = _bound_torque(pr, sol)
+def detect_structure(pr: Problem, sol: Solution, d: int) -> list[tuple[int, str, float, float, int]]:
+    """Arcs ``(mode, label, t_start, t_end, first-solve intervals)`` read from a solution."""
+    Mb = pr.bound_torque(sol)
     out = []
     for ia, a in enumerate(sol.arcs):
-        labels = _labels(pr, a, Mb, d)
+        runs = _runs(interval_labels(pr, a, Mb, d), first=ia == 0, last=ia == len(sol.arcs) - 1)
         b = a.breaks
-        runs = []    # [label, k0, k1)
-        for k, lab in enumerate(labels):
-            if runs and runs[-1][0] == lab:
-                runs[-1][2] = k + 1
-            else:
-                runs.append([lab, k, k + 1])
-        changed = True
-        while changed and len(runs) > 1:
-            changed = False
-            for i, (lab, k0, k1) in enumerate(runs):
-                short = k1 - k0 <= 2
-                left = runs[i - 1][0] if i > 0 else None
-                right = runs[i + 1][0] if i + 1 < len(runs) else None
-                # a short interior run between constrained arcs (or at an end of the arc,
-                # next to one) is the interval holding the switch
-                absorb = (short and lab == "free" and (left, right) != (None, None)
-                          and "free" not in (left, right))
-                # ... except where the hoist starts or ends: it cannot start or end on a
-                # speed arc (|v| = v_max against the rest at T), so the short run there is
-                # an arc of its own (the acceleration or the braking, resolved by its mesh)
-                if (i == 0 and ia == 0 and right == "speed"
-                        or i == len(runs) - 1 and ia == len(sol.arcs) - 1 and left == "speed"):
-                    absorb = False
-                # an isolated touch of a constraint inside an interior arc
-                touch = k1 - k0 == 1 and lab != "free" and left == "free" and right == "free"
-                if touch:
-                    runs[i][0] = "free"
-                    changed = True
-                elif absorb:
-                    mid = 0.5 * (k0 + k1)
-                    if left is not None and right is not None:
-                        runs[i - 1][2] = mid
-                        runs[i + 1][1] = mid
-                    elif left is not None:
-                        runs[i - 1][2] = k1
-                    else:
-                        runs[i + 1][1] = k0
-                    del runs[i]
-                    changed = True
-                if changed:
-                    break
-            # merge neighbours with the same label
-            merged = []
-            for r in runs:
-                if merged and merged[-1][0] == r[0]:
-                    merged[-1][2] = r[2]
-                else:
-                    merged.append(list(r))
-            runs = merged
 
         def time_at(k: float) -> float:
             k0 = int(math.floor(k))
@@ -124,19 +76,73 @@ def _structure(pr: Problem, sol: Solution, d: int) -> list[tuple[int, str, float
     return out
 
 
-def _simplify(struct):
+def _runs(labels: list[str], first: bool, last: bool) -> list[list]:
+    """Runs ``[label, k0, k1)`` of equal interval labels, with the intervals that hold a
+    switch given to their neighbours (``first``/``last``: the arc starts / ends the hoist)."""
+    runs = []    # [label, k0, k1)
+    for k, lab in enumerate(labels):
+        if runs and runs[-1][0] == lab:
+            runs[-1][2] = k + 1
+        else:
+            runs.append([lab, k, k + 1])
+    changed = True
+    while changed and len(runs) > 1:
+        changed = False
+        for i, (lab, k0, k1) in enumerate(runs):
+            short = k1 - k0 <= 2
+            left = runs[i - 1][0] if i > 0 else None
+            right = runs[i + 1][0] if i + 1 < len(runs) else None
+            # a short interior run between constrained arcs (or at an end of the arc,
+            # next to one) is the interval holding the switch
+            absorb = (short and lab == INTERIOR and (left, right) != (None, None)
+                      and INTERIOR not in (left, right))
+            # ... except where the hoist starts or ends: it cannot start or end on a
+            # speed arc (|v| = v_max against the rest at T), so the short run there is
+            # an arc of its own (the acceleration or the braking, resolved by its mesh)
+            if i == 0 and first and right == "speed" or i == len(runs) - 1 and last and left == "speed":
+                absorb = False
+            # an isolated touch of a constraint inside an interior arc
+            touch = k1 - k0 == 1 and lab != INTERIOR and left == INTERIOR and right == INTERIOR
+            if touch:
+                runs[i][0] = INTERIOR
+                changed = True
+            elif absorb:
+                mid = 0.5 * (k0 + k1)
+                if left is not None and right is not None:
+                    runs[i - 1][2] = mid
+                    runs[i + 1][1] = mid
+                elif left is not None:
+                    runs[i - 1][2] = k1
+                else:
+                    runs[i + 1][1] = k0
+                del runs[i]
+                changed = True
+            if changed:
+                break
+        # merge neighbours with the same label
+        merged = []
+        for r in runs:
+            if merged and merged[-1][0] == r[0]:
+                merged[-1][2] = r[2]
+            else:
+                merged.append(list(r))
+        runs = merged
+    return runs
+
+
+def simplify_structure(struct):
     """Bang arcs next to interior arcs become part of them: a piecewise-constant torque
     meets its bound exactly and the junction (a kink of M) costs no order, whereas a
     separate arc adds a nearly flat unknown.  Boundary arcs (taut, speed) stay separate:
     piecewise constant, they would satisfy the constraint only at the nodes."""
     out = [list(a) for a in struct]
-    if any(a[1] == "free" for a in out):
+    if any(a[1] == INTERIOR for a in out):
         for i, a in enumerate(out):
-            if a[1] in ("upper", "lower"):
+            if arc_kind(a[1]).bang:
                 left = out[i - 1] if i > 0 and out[i - 1][0] == a[0] else None
                 right = out[i + 1] if i + 1 < len(out) and out[i + 1][0] == a[0] else None
-                if (left is not None and left[1] == "free") or (right is not None and right[1] == "free"):
-                    a[1] = "free"
+                if (left is not None and left[1] == INTERIOR) or (right is not None and right[1] == INTERIOR):
+                    a[1] = INTERIOR
     merged = []
     for a in out:
         if merged and merged[-1][0] == a[0] and merged[-1][1] == a[1]:
@@ -147,17 +153,23 @@ def _simplify(struct):
     return [tuple(a) for a in merged]
 
 
-def _bang_bang_junctions(struct) -> bool:
-    return any(a[0] == b[0] and {a[1], b[1]} == {"upper", "lower"} for a, b in zip(struct, struct[1:]))
+def _opposite_bangs(first: str, second: str) -> bool:
+    """Are two labels the two bounds of the torque?"""
+    return arc_kind(first).sign * arc_kind(second).sign < 0
 
 
-def _with_taut_junctions(struct):
+def has_bang_bang_junction(struct) -> bool:
+    """Does the torque switch directly from one bound to the other within a mode?"""
+    return any(a[0] == b[0] and _opposite_bangs(a[1], b[1]) for a, b in zip(struct, struct[1:]))
+
+
+def with_taut_junctions(struct):
     """The structure with a short boundary arc of the taut-rope constraint inserted at every
     direct switch between the two torque bounds (a tenth of the shorter neighbour)."""
     out = []
     for i, a in enumerate(struct):
         a = list(a)
-        if out and out[-1][0] == a[0] and {out[-1][1], a[1]} == {"upper", "lower"}:
+        if out and out[-1][0] == a[0] and _opposite_bangs(out[-1][1], a[1]):
             prev = out[-1]
             dt = 0.1 * min(prev[3] - prev[2], a[3] - a[2])
             out.append([a[0], "taut", prev[3] - dt / 2, prev[3] + dt / 2, 1])
@@ -167,7 +179,7 @@ def _with_taut_junctions(struct):
     return [tuple(a) for a in out]
 
 
-def _with_final_bang(struct, kind: str):
+def with_final_bang(struct, kind: str):
     """The structure with a short bang arc (``kind``, a tenth of the last arc) appended."""
     out = [list(a) for a in struct]
     last = out[-1]
@@ -177,10 +189,12 @@ def _with_final_bang(struct, kind: str):
     return [tuple(a) for a in out]
 
 
-def _arcs_from_structure(struct, control: str, free_min: int = ARC_INTERVALS) -> list[Arc]:
+def arcs_from_structure(struct, control: str, free_min: int = ARC_INTERVALS) -> list[Arc]:
+    """The arcs of a structure: interior ones of the kind of ``control`` on at least
+    ``free_min`` intervals (as many as they had), the others on :data:`ARC_INTERVALS`."""
     arcs = []
     for mode, kind, _t0, _t1, n in struct:
-        if kind == "free":
+        if kind == INTERIOR:
             arcs.append(Arc(mode, max(free_min, n), CONTROL_KINDS[control]))
         else:
             arcs.append(Arc(mode, ARC_INTERVALS, kind))
@@ -188,26 +202,19 @@ def _arcs_from_structure(struct, control: str, free_min: int = ARC_INTERVALS) ->
 
 
 # ---------------------------------------------------------------------------------------
-# mesh of piecewise-constant arcs
+# meshes of interior arcs
 # ---------------------------------------------------------------------------------------
-def _equidistributed(a: ArcSolution, n_new: int, max_ratio: float = 8.0) -> np.ndarray:
+def equidistributed_fractions(a: ArcSolution, n_new: int, max_ratio: float = 8.0) -> np.ndarray:
     """Interval fractions for ``n_new`` intervals that equidistribute the error of the torque
-    representation: h^3 |M'|^2 per interval for a piecewise-constant torque (h ~ |M'|^-2/3),
-    h^5 |M''|^2 for a piecewise-linear one (h ~ |M''|^-2/5).  The ratio of the largest to
-    the smallest interval is capped at ``max_ratio`` so that the states stay resolved."""
+    representation of arc ``a`` (:meth:`~winchocp.ocp.arcs.ArcKind.mesh_density`: ``h^3 |M'|^2``
+    per interval for a piecewise-constant torque, ``h^5 |M''|^2`` for a piecewise-linear one).
+    The ratio of the largest to the smallest interval is capped at ``max_ratio`` so that the
+    states stay resolved."""
     b = a.breaks
     h = np.diff(b)
     if a.n < 4:
         return np.full(n_new, 1.0 / n_new)
-    if a.arc.kind == "linear":
-        M = np.append(a.M[:, 0], a.M[-1, -1])
-        d1 = np.diff(M) / h
-        mid = 0.5 * (b[:-1] + b[1:])
-        d2 = np.gradient(d1, mid)
-        rho = np.abs(d2) ** 0.4
-    else:
-        mid = 0.5 * (b[:-1] + b[1:])
-        rho = np.abs(np.gradient(a.M[:, 0], mid)) ** (2.0 / 3.0)
+    rho = a.arc.spec.mesh_density(a)
     rho = np.convolve(np.pad(rho, 2, mode="edge"), np.ones(5) / 5, mode="valid")
     top = float(rho.max())
     if not top > 0 or not np.all(np.isfinite(rho)):
@@ -220,10 +227,28 @@ def _equidistributed(a: ArcSolution, n_new: int, max_ratio: float = 8.0) -> np.n
     return fr / fr.sum()
 
 
-def _uniform(arcs: Sequence[Arc]) -> list[np.ndarray]:
+def uniform_fractions(arcs: Sequence[Arc]) -> list[np.ndarray]:
+    """Uniform meshes of the arcs."""
     return [np.full(a.intervals, 1.0 / a.intervals) for a in arcs]
 
 
+def fractions_from_torque(sol: Solution, t0: float, t1: float, n: int) -> np.ndarray:
+    """Fractions of ``n`` intervals for a new interior arc over [t0, t1] (s), equidistributed
+    for the torque of ``sol`` there (uniform where ``sol`` has fewer than three intervals in
+    one arc over it)."""
+    for a in sol.arcs:
+        if a.t0 - 1e-12 <= t0 and t1 <= a.t_end + 1e-12:
+            b = a.breaks
+            k0 = int(np.searchsorted(b, t0, side="right") - 1)
+            k1 = int(np.searchsorted(b, t1, side="left"))
+            k0, k1 = max(k0, 0), min(max(k1, k0 + 1), a.n)
+            if k1 - k0 >= 3:
+                sub = ArcSolution(arc=Arc(a.arc.mode, k1 - k0, a.arc.kind), t0=float(b[k0]),
+                                  duration=float(b[k1] - b[k0]),
+                                  frac=np.diff(b[k0:k1 + 1]) / (b[k1] - b[k0]),
+                                  X=a.X, S=a.S[k0:k1], M=a.M[k0:k1], taut=a.taut[k0:k1])
+                return equidistributed_fractions(sub, n)
+    return np.full(n, 1.0 / n)
 
 
 # ---------------------------------------------------------------------------------------
@@ -241,17 +266,17 @@ def projection_error(sol: Solution, counts: Sequence[int] | None = None) -> floa
     of the smooth optimal torque from its interval means (the first-order change of the
     objective vanishes at the optimum; the torque enters the dynamics linearly, which
     filters the zero-mean remainder).  ``counts``: predict it for that many intervals per
-    arc, equidistributed for the torque of ``sol`` (:func:`_equidistributed`), instead of
-    evaluating it on the mesh of ``sol``."""
+    arc, equidistributed for the torque of ``sol`` (:func:`equidistributed_fractions`),
+    instead of evaluating it on the mesh of ``sol``."""
     total = 0.0
     for i, a in enumerate(sol.arcs):
-        if a.arc.kind != "free" or a.n < 3:
+        if not a.arc.spec.piecewise_constant or a.n < 3:
             continue
         mid, slope = _slopes(a)
         if counts is None:
             h = a.duration * a.frac
         else:
-            fr = _equidistributed(a, int(counts[i]))
+            fr = equidistributed_fractions(a, int(counts[i]))
             h = a.duration * fr
             b = a.t0 + np.concatenate([[0.0], np.cumsum(h)])
             slope = np.interp(0.5 * (b[:-1] + b[1:]), mid, slope)

@@ -7,39 +7,33 @@ collocation point -- and at the start of every interval, where the interval's to
 to act, so that the taut-rope constraint S/ms >= taut_margin (the model's ``taut`` output)
 also holds at the step of a piecewise-constant torque.
 
-A problem is a sequence of *arcs*.  Each arc has a model mode (case ``ex2``: 0 ground,
-1 hanging), a number of collocation intervals, a free duration and a *kind* that says how
-the torque is represented on it:
-
-``free``    piecewise constant, one unknown per interval (the default);
-``linear``  continuous piecewise linear, one unknown per mesh point;
-``upper``   ``M = +Mb`` and ``lower`` ``M = -Mb`` (bang arcs; ``Mb`` is ``Mmax``, or the
-            peak variable of the ``peak`` objective);
-``taut``    a boundary arc of the path constraint: ``M`` is an algebraic unknown at every
-            node, fixed by ``S/ms = taut_margin`` (index 1: the tension depends on ``M``);
-``speed``   a boundary arc of the speed bound: ``M`` algebraic, fixed by ``a = 0``.
+A problem is a sequence of *arcs* (:class:`~winchocp.ocp.parts.Arc`).  Each arc has a model
+mode (case 2: 0 ground, 1 hanging), a number of collocation intervals, a free duration and a
+*kind* that says how the torque is represented on it (:mod:`winchocp.ocp.arcs`: ``free``
+piecewise constant, ``linear`` continuous piecewise linear, ``upper``/``lower`` at the
+bound, ``taut``/``speed`` on a boundary arc of the taut-rope constraint or the speed bound,
+the torque algebraic).  The arc kinds write their own torque unknowns, torque expressions,
+effort, peak and rate constraints; this module writes what every arc shares: the mesh, the
+collocation and algebraic equations, the path constraints and the junctions.
 
 The first solve has one ``free`` arc per mode; once its arc structure is detected the arcs
 become phases of their own whose durations -- the switching times -- are unknowns (see
-:mod:`winchocp.optimize`).  Case ``ex2`` changes mode where its mode guard vanishes
-(x = l - h), imposed at the junction of the two phases.
+:mod:`winchocp.ocp.driver`).  A model with two modes changes mode where its mode guard
+vanishes, imposed at the junction of the two phases.
 
 The equations of one interval are a single SX function mapped over each arc's mesh inside
 an MX graph, and so are its Jacobian and the Hessian of its Lagrangian, whose nonzeros are
-placed into the NLP's by constant sparse matrices (:mod:`winchocp.ocp_derivatives`): the
-build takes about the same time for any mesh and IPOPT evaluates SX code.  Interval end times are
-unknowns tied to the arc durations by linear constraints, so every nonlinear equation
-involves one interval only and the KKT matrix stays banded.  Everything that is a number of
-the problem -- physical parameters, ``Mmax``, the mesh distribution inside each arc,
-``taut_margin``, ``target``, ``T``, ``v_max``, ``dM_max`` -- is an NLP parameter or a bound
-given at solve time, so one :class:`Transcription` (cached by case, option set, objective,
-arc structure and degree) serves all such values.
+placed into the NLP's by constant sparse matrices (:mod:`winchocp.ocp.derivatives`): the
+build takes about the same time for any mesh and IPOPT evaluates SX code.  Interval end
+times are unknowns tied to the arc durations by linear constraints, so every nonlinear
+equation involves one interval only and the KKT matrix stays banded.  Everything that is a
+number of the problem -- physical parameters, ``Mmax``, the mesh distribution inside each
+arc, ``taut_margin``, ``target``, ``T``, ``v_max``, ``dM_max`` -- is an NLP parameter or a
+bound given at solve time (:mod:`winchocp.ocp.bounds`), so one :class:`Transcription`
+(cached by case, option set, objective, arc structure and degree) serves all such values.
 """
 from __future__ import annotations
 
-import contextlib
-import io
-import sys
 import time
 from typing import Any, Mapping, Sequence
 
@@ -47,12 +41,15 @@ import casadi as ca
 import numpy as np
 
 from ..caching import BoundedCache
+from ..numerics import captured_stderr
+from .arcs import ArcSymbols, TorqueChain
+from .blocks import ConstraintStack, NamedVector
+from .bounds import nlp_bounds, nlp_parameters
 from .derivatives import MappedCall, derivative_functions
+from .initial import initial_point
 from .parts import OBJECTIVES, Arc, ArcSolution, Solution, dae_functions, interval_function, radau
-
-#: A cached NLP restarts from its last solution when no number of the problem changed by
-#: more than this (relative); otherwise from the initial guess.
-RESTART_CHANGE = 0.1
+from .restart import RESTART_CHANGE, RestartMemory
+from .unpack import unpack_solution
 
 #: IPOPT options used for every solve (tolerances are those the refinement relies on).
 IPOPT_OPTIONS = {
@@ -94,70 +91,20 @@ WARM_OPTIONS = {
 }
 
 
-class _Vector:
-    """Named blocks of one symbolic column vector (the NLP's x or p)."""
 
-    def __init__(self, name: str):
-        self.name = name
-        self.blocks: dict[str, tuple[int, tuple[int, int]]] = {}
-        self.size = 0
-        self.sym = None
-
-    def alloc(self, name: str, rows: int, cols: int = 1) -> None:
-        self.blocks[name] = (self.size, (rows, cols))
-        self.size += rows * cols
-
-    def create(self) -> ca.MX:
-        self.sym = ca.MX.sym(self.name, self.size)
-        return self.sym
-
-    def __getitem__(self, name: str) -> ca.MX:
-        off, (r, c) = self.blocks[name]
-        return ca.reshape(self.sym[off: off + r * c], r, c)
-
-    def slice(self, name: str) -> slice:
-        off, (r, c) = self.blocks[name]
-        return slice(off, off + r * c)
-
-    def get(self, vec: np.ndarray, name: str) -> np.ndarray:
-        off, (r, c) = self.blocks[name]
-        return np.asarray(vec[off: off + r * c]).reshape((r, c), order="F")
-
-    def has(self, name: str) -> bool:
-        return name in self.blocks
-
-
-class _Stack:
-    """Named blocks of the constraint vector g."""
-
-    def __init__(self):
-        self.blocks: dict[str, tuple[int, int]] = {}
-        self.parts: list = []
-        self.size = 0
-
-    def add(self, name: str, expr) -> None:
-        n = expr.numel()
-        self.blocks[name] = (self.size, n)
-        self.parts.append(ca.vec(expr))
-        self.size += n
-
-    def slice(self, name: str) -> slice:
-        off, n = self.blocks[name]
-        return slice(off, off + n)
-
-    def has(self, name: str) -> bool:
-        return name in self.blocks
-
-    def stack(self):
-        return ca.vertcat(*self.parts)
+#: outputs of :func:`~winchocp.ocp.parts.interval_function` that are equations on every arc
+#: -> name of their constraint block (the arc's index appended)
+SHARED_OUTPUTS = {"coll": "coll", "alg": "alg", "alg0": "alg0_", "taut": "taut", "taut0": "taut0_"}
+#: block names of the outputs an arc kind or a mode guard adds
+EXTRA_OUTPUTS = {"acc": "acc", "acc0": "acc0_", "guard": "guard"}
 
 
 class Transcription:
     """The collocation NLP for one case, option set, objective, arc structure and degree.
 
-    Every interval's equations are one SX function (:func:`interval_function`), mapped over
-    the mesh of each arc inside an MX graph: building costs about the same for any number
-    of intervals, and the derivatives IPOPT needs are maps of the interval's own
+    Every interval's equations are one SX function (:func:`~winchocp.ocp.parts.interval_function`),
+    mapped over the mesh of each arc inside an MX graph: building costs about the same for
+    any number of intervals, and the derivatives IPOPT needs are maps of the interval's own
     (``derivatives="assembled"``; ``"sx"`` expands the NLP to SX, ``"mx"`` leaves its
     derivatives to CasADi's AD of the MX graph -- both for comparison).  Build once
     (:func:`transcription` caches it), then :meth:`solve` with the numbers of a problem.
@@ -170,24 +117,33 @@ class Transcription:
         t_build = time.perf_counter()
         self.case, self.option_key, self.objective = case, option_key, objective
         self.arcs = tuple(arcs)
-        self.degree = d = int(degree)
+        self.degree = int(degree)
         self.rate = rate
-        if rate and any(a.kind not in ("free", "linear") for a in self.arcs):
+        if rate and not all(a.spec.interior for a in self.arcs):
             raise ValueError("a torque-rate bound needs free torque arcs only")
-        F = self.F = dae_functions(case, option_key)
-        tau, C, B = radau(d)
-        self.tau, self.B = tau, B
-        W, P, G = _Vector("w"), _Vector("p"), _Stack()
-        self.W, self.P, self.G = W, P, G
+        self.F = dae_functions(case, option_key)
+        self.tau, _C, self.B = radau(self.degree)
+        self.W, self.P, self.G = NamedVector("w"), NamedVector("p"), ConstraintStack()
+        self._allocate()
+        w, p = self.W.create(), self.P.create()
+        f, calls = self._equations()
+        self.nw, self.ng, self.np = self.W.size, self.G.size, self.P.size
+        self._build_solver(w, p, f, calls, derivatives)
+        #: the last successful solve (:meth:`restart_point`, :meth:`same_problem`)
+        self.memory = RestartMemory()
+        self.build_s = time.perf_counter() - t_build
 
-        # -- allocation ------------------------------------------------------------------
-        P.alloc("phys", F.n_phys)
+    # -- the NLP ----------------------------------------------------------------------------
+    def _allocate(self) -> None:
+        """The blocks of the unknowns and the parameters."""
+        W, P, d = self.W, self.P, self.degree
+        P.alloc("phys", self.F.n_phys)
         P.alloc("Mmax", 1)
         P.alloc("obj_scale", 1)
-        if rate:
+        if self.rate:
             P.alloc("dM_max", 1)
         W.alloc("Xinit", 2)
-        if objective == "peak":
+        if self.objective == "peak":
             W.alloc("peak", 1)
         for ia, arc in enumerate(self.arcs):
             n, nd = arc.intervals, arc.intervals * d
@@ -196,293 +152,99 @@ class Transcription:
             W.alloc(f"X{ia}", 2, nd)
             W.alloc(f"S{ia}", 1, nd)
             W.alloc(f"S0_{ia}", 1, n)
-            if arc.kind == "free":
-                W.alloc(f"U{ia}", 1, n)
-            elif arc.kind == "linear":
-                W.alloc(f"U{ia}", 1, n + 1)
-            elif arc.algebraic_control:
-                W.alloc(f"U{ia}", 1, nd)
-                W.alloc(f"U0_{ia}", 1, n)
-        w, p = W.create(), P.create()
+            arc.spec.allocate(W, ia, n, d)
 
-        # -- equations ---------------------------------------------------------------------
+    def _equations(self) -> tuple[ca.MX, list[MappedCall]]:
+        """The constraints (into ``self.G``), arc by arc, and the objective; returns the
+        objective and the mapped interval calls (for the assembled derivatives)."""
+        W, P, G = self.W, self.P, self.G
         phys, Mmax, scale = P["phys"], P["Mmax"], P["obj_scale"]
-        peak = W["peak"] if objective == "peak" else None
-        Mb = peak if objective == "peak" else Mmax
+        peak = W["peak"] if self.objective == "peak" else None
+        Mb = peak if self.objective == "peak" else Mmax
         t_arc = ca.MX(0)
         x_prev = W["Xinit"]
         cost = ca.MX(0)
-        rate_U, rate_h = [], []
+        chain = TorqueChain()
         calls: list[MappedCall] = []
-        prev_linear_end = None
-        tau_c = ca.DM(tau[1:])
         for ia, arc in enumerate(self.arcs):
-            n, nd = arc.intervals, arc.intervals * d
-            frac = P[f"frac{ia}"]
-            # the times of the interval ends are unknowns: step sizes and the arc duration
-            # are linear in them, so every nonlinear equation involves one interval only
-            tn = W[f"t{ia}"]
-            t0s = ca.horzcat(t_arc, tn[:, : n - 1])
-            h = tn - t0s
-            D = tn[:, n - 1] - t_arc
-            G.add(f"dur{ia}", D)
-            if n > 1:   # the mesh inside the arc: h_k proportional to frac_k
-                G.add(f"mesh{ia}", h[:, 1:] * frac[: n - 1].T - h[:, : n - 1] * frac[1:].T)
-            Xc, Sc, S0 = W[f"X{ia}"], W[f"S{ia}"], W[f"S0_{ia}"]
-            starts = ca.horzcat(x_prev, Xc[:, d - 1: nd - 1: d]) if n > 1 else x_prev
-            if arc.kind == "free":
-                U = W[f"U{ia}"]
-                M0 = U
-                Mc = ca.reshape(ca.repmat(U, d, 1), 1, nd)
-            elif arc.kind == "linear":
-                U = W[f"U{ia}"]
-                Ua, Ub = U[:, :n], U[:, 1:]
-                M0 = Ua
-                Mc = ca.reshape(ca.mtimes(1 - tau_c, Ua) + ca.mtimes(tau_c, Ub), 1, nd)
-            elif arc.kind in ("upper", "lower"):
-                sgn = 1.0 if arc.kind == "upper" else -1.0
-                M0 = ca.repmat(sgn * Mb, 1, n)
-                Mc = ca.repmat(sgn * Mb, 1, nd)
-            else:
-                Mc, M0 = W[f"U{ia}"], W[f"U0_{ia}"]
-            base = interval_function(case, option_key, d, arc.mode)
-            call = MappedCall(base, n, [starts, Xc, Sc, S0, Mc, M0, t0s, h], ca.repmat(phys, 1, n))
-            outs = base.map(n)(*call.ins, call.param)
-            coll, alg_c, alg_0, taut_c, taut_0, a_c, a_0, guard_c = outs
-            used = [("coll", 0), ("alg", 1), ("alg0_", 2), ("taut", 3), ("taut0_", 4)]
-            if arc.kind == "speed":
-                used += [("acc", 5), ("acc0_", 6)]
-            if F.has_guard:
-                used += [("guard", 7)]
-            for name, j in used:
-                G.add(f"{name}{ia}", outs[j])
-                call.used[f"{name}{ia}"] = j
-            calls.append(call)
-            if objective == "peak" and arc.kind in ("free", "linear", "taut", "speed"):
-                Mall = W[f"U{ia}"] if arc.kind in ("free", "linear") else ca.horzcat(M0, Mc)
-                G.add(f"peak_hi{ia}", Mall - peak)
-                G.add(f"peak_lo{ia}", Mall + peak)
-            if objective == "effort":
-                if arc.kind == "free":
-                    cost += ca.dot(U * U, h)
-                elif arc.kind == "linear":
-                    cost += ca.dot((Ua * Ua + Ua * Ub + Ub * Ub) / 3, h)
-                elif arc.kind in ("upper", "lower"):
-                    cost += D * Mb**2
-                else:
-                    Md = ca.reshape(Mc, d, n)
-                    cost += ca.dot(ca.mtimes(ca.DM(B).T, Md * Md), h)
-            if arc.kind == "free":
-                rate_U.append(U)
-                rate_h.append(h)
-            if arc.kind == "linear":
-                if rate:   # |dM/dt| <= dM_max, written without dividing by h
-                    G.add(f"rate_hi{ia}", (Ub - Ua) - P["dM_max"] * h)
-                    G.add(f"rate_lo{ia}", (Ub - Ua) + P["dM_max"] * h)
-                if prev_linear_end is not None:   # the torque stays continuous
-                    G.add(f"cont{ia}", U[:, 0] - prev_linear_end)
-                prev_linear_end = U[:, n]
-            else:
-                prev_linear_end = None
-            # mode change at the junction to the next arc: the mode guard vanishes there
-            if ia + 1 < len(self.arcs) and self.arcs[ia + 1].mode != arc.mode:
-                if not F.has_guard:
-                    raise ValueError("mode change in a model without a mode guard")
-                pj = F.p_matrix(phys, ca.MX(0), arc.mode, 1)
-                G.add(f"junction{ia}", F.point(tn[:, n - 1], Xc[:, nd - 1], Sc[:, nd - 1], pj)[4])
-            x_prev = Xc[:, nd - 1]
-            t_arc = tn[:, n - 1]
+            t_arc, x_prev, effort = self._arc_equations(ia, arc, t_arc, x_prev, phys, Mb, peak, chain, calls)
+            if self.objective == "effort":
+                cost += effort
+        if self.rate:
+            chain.add_step_rate_constraints(G, P)
+        if self.objective == "time":
+            return t_arc / scale, calls
+        if self.objective == "effort":
+            return cost / scale, calls
+        return peak / scale, calls
 
-        if rate and rate_U:
-            U_all, h_all = ca.horzcat(*rate_U), ca.horzcat(*rate_h)
-            if U_all.shape[1] > 1:
-                N = U_all.shape[1]
-                dU = U_all[:, 1:] - U_all[:, : N - 1]
-                hm = 0.5 * (h_all[:, 1:] + h_all[:, : N - 1])
-                G.add("rate_hi", dU - P["dM_max"] * hm)
-                G.add("rate_lo", dU + P["dM_max"] * hm)
-        if objective == "time":
-            f = t_arc / scale
-        elif objective == "effort":
-            f = cost / scale
-        else:
-            f = peak / scale
-        g = G.stack()
-        self.nw, self.ng, self.np = W.size, G.size, P.size
-        nlp = {"x": w, "f": f, "g": g, "p": p}
+    def _arc_equations(self, ia: int, arc: Arc, t_arc, x_prev, phys, Mb, peak, chain: TorqueChain,
+                       calls: list) -> tuple:
+        """The constraints of arc ``ia``, which starts at time ``t_arc`` in state ``x_prev``
+        (MX): its mesh, the mapped interval equations, its torque's constraints (by its
+        kind) and the junction to the next arc.  Returns the arc's end time and state and
+        its share of the effort (None unless the objective is ``effort``)."""
+        W, P, G, d = self.W, self.P, self.G, self.degree
+        n, nd = arc.intervals, arc.intervals * d
+        frac = P[f"frac{ia}"]
+        # the times of the interval ends are unknowns: step sizes and the arc duration
+        # are linear in them, so every nonlinear equation involves one interval only
+        tn = W[f"t{ia}"]
+        t0s = ca.horzcat(t_arc, tn[:, : n - 1])
+        h = tn - t0s
+        D = tn[:, n - 1] - t_arc
+        G.add(f"dur{ia}", D)
+        if n > 1:   # the mesh inside the arc: h_k proportional to frac_k
+            G.add(f"mesh{ia}", h[:, 1:] * frac[: n - 1].T - h[:, : n - 1] * frac[1:].T)
+        Xc, Sc, S0 = W[f"X{ia}"], W[f"S{ia}"], W[f"S0_{ia}"]
+        starts = ca.horzcat(x_prev, Xc[:, d - 1: nd - 1: d]) if n > 1 else x_prev
+        kind = arc.spec
+        sym = ArcSymbols(ia=ia, n=n, d=d, W=W, P=P, h=h, D=D, Mb=Mb, tau=self.tau, B=self.B, rate=self.rate)
+        torque = kind.torque(sym)
+        base = interval_function(self.case, self.option_key, d, arc.mode)
+        call = MappedCall(base, n, [starts, Xc, Sc, S0, torque.Mc, torque.M0, t0s, h], ca.repmat(phys, 1, n))
+        outs = base.map(n)(*call.ins, call.param)
+        used = dict(SHARED_OUTPUTS)
+        used.update({out: EXTRA_OUTPUTS[out] for out in kind.extra_outputs})
+        if self.F.has_guard:
+            used["guard"] = EXTRA_OUTPUTS["guard"]
+        for out, block in used.items():
+            j = base.index_out(out)
+            G.add(f"{block}{ia}", outs[j])
+            call.used[f"{block}{ia}"] = j
+        calls.append(call)
+        if peak is not None:
+            bounded = kind.peak_torques(sym, torque)
+            if bounded is not None:
+                G.add(f"peak_hi{ia}", bounded - peak)
+                G.add(f"peak_lo{ia}", bounded + peak)
+        effort = kind.effort(sym, torque) if self.objective == "effort" else None
+        kind.add_torque_constraints(G, sym, torque, chain)
+        # mode change at the junction to the next arc: the mode guard vanishes there
+        if ia + 1 < len(self.arcs) and self.arcs[ia + 1].mode != arc.mode:
+            if not self.F.has_guard:
+                raise ValueError("mode change in a model without a mode guard")
+            pj = self.F.p_matrix(phys, ca.MX(0), arc.mode, 1)
+            G.add(f"junction{ia}", self.F.point(tn[:, n - 1], Xc[:, nd - 1], Sc[:, nd - 1], pj)[4])
+        return tn[:, n - 1], Xc[:, nd - 1], effort
+
+    def _build_solver(self, w, p, f, calls: list, derivatives: str) -> None:
+        """IPOPT on the NLP, with the assembled derivatives (or CasADi's, for comparison)."""
+        nlp = {"x": w, "f": f, "g": self.G.stack(), "p": p}
         #: derivatives: ``assembled`` (default) -- Jacobian and Hessian from the mapped SX
-        #: derivatives of one interval (:mod:`winchocp.ocp_derivatives`); ``sx`` -- the
+        #: derivatives of one interval (:mod:`winchocp.ocp.derivatives`); ``sx`` -- the
         #: NLP expanded to SX; ``mx`` -- CasADi's derivatives of the mapped MX graph
         self.derivatives = derivatives
         self._nlp = nlp
         self._solver_opts = dict(IPOPT_OPTIONS, expand=derivatives == "sx")
         if derivatives == "assembled":
-            jac_g, hess = derivative_functions(w, p, f, G, calls)
+            jac_g, hess = derivative_functions(w, p, f, self.G, calls)
             self._solver_opts.update(jac_g=jac_g, hess_lag=hess)
         elif derivatives != "mx" and derivatives != "sx":
             raise ValueError(f"derivatives {derivatives!r}")
-        self.solver = ca.nlpsol(f"ocp_{case}_{objective}", "ipopt", nlp,
+        self.solver = ca.nlpsol(f"ocp_{self.case}_{self.objective}", "ipopt", nlp,
                                 dict(self._solver_opts, **WARM_OPTIONS))
         self._cold_solver = None
-        #: (problem numbers, mesh fractions, solution) of the last successful solve
-        self._last: tuple[np.ndarray, np.ndarray, Solution] | None = None
-        self.build_s = time.perf_counter() - t_build
-
-    # -- numbers of a problem -----------------------------------------------------------------
-    def bounds(self, prob: Mapping[str, Any]) -> tuple:
-        """lbw, ubw, lbg, ubg for a problem dict (keys: see :class:`winchocp.optimize.Problem`)."""
-        W, G = self.W, self.G
-        inf = np.inf
-        lbw, ubw = np.full(self.nw, -inf), np.full(self.nw, inf)
-        lbg, ubg = np.zeros(self.ng), np.zeros(self.ng)
-        Mmax = prob["Mmax"]
-        lbw[W.slice("Xinit")] = ubw[W.slice("Xinit")] = [prob["x0"], prob["v0"]]
-        vmax = prob.get("v_max") or inf
-        margin = prob["taut_margin"]
-        xlo, xhi = prob["x_lo"], prob["x_hi"]
-        if self.objective == "peak":
-            lbw[W.slice("peak")], ubw[W.slice("peak")] = 0.0, Mmax
-        for ia, arc in enumerate(self.arcs):
-            nd = arc.intervals * self.degree
-            s = G.slice(f"dur{ia}")
-            lbg[s], ubg[s] = prob["d_min"], prob["d_max"]
-            s = W.slice(f"t{ia}")
-            lbw[s], ubw[s] = 0.0, inf
-            s = W.slice(f"X{ia}")
-            lbw[s], ubw[s] = np.tile([xlo, -vmax], nd), np.tile([xhi, vmax], nd)
-            for name in (f"U{ia}", f"U0_{ia}"):
-                if W.has(name):
-                    s = W.slice(name)
-                    lbw[s], ubw[s] = -Mmax, Mmax
-            for name in (f"taut{ia}", f"taut0_{ia}"):
-                s = G.slice(name)
-                lbg[s] = margin
-                ubg[s] = margin if arc.kind == "taut" else inf
-            if G.has(f"guard{ia}"):
-                s = G.slice(f"guard{ia}")
-                lbg[s], ubg[s] = (-inf, 0.0) if arc.mode == 0 else (0.0, inf)
-            if G.has(f"peak_hi{ia}"):
-                s = G.slice(f"peak_hi{ia}")
-                lbg[s], ubg[s] = -inf, 0.0
-                s = G.slice(f"peak_lo{ia}")
-                lbg[s], ubg[s] = 0.0, inf
-            if G.has(f"rate_hi{ia}"):
-                s = G.slice(f"rate_hi{ia}")
-                lbg[s], ubg[s] = -inf, 0.0
-                s = G.slice(f"rate_lo{ia}")
-                lbg[s], ubg[s] = 0.0, inf
-        # terminal state
-        s = W.slice(f"X{len(self.arcs) - 1}")
-        lbw[s.stop - 2: s.stop] = ubw[s.stop - 2: s.stop] = [prob["target"], 0.0]
-        if G.has("rate_hi"):
-            s = G.slice("rate_hi")
-            lbg[s], ubg[s] = -inf, 0.0
-            s = G.slice("rate_lo")
-            lbg[s], ubg[s] = 0.0, inf
-        if self.objective != "time":
-            s = W.slice(f"t{len(self.arcs) - 1}")
-            lbw[s.stop - 1] = ubw[s.stop - 1] = prob["T"]
-        return lbw, ubw, lbg, ubg
-
-    def parameters(self, prob: Mapping[str, Any], fracs: Sequence[np.ndarray]) -> np.ndarray:
-        p = np.zeros(self.np)
-        p[self.P.slice("phys")] = prob["phys"]
-        p[self.P.slice("Mmax")] = prob["Mmax"]
-        p[self.P.slice("obj_scale")] = prob["obj_scale"]
-        if self.P.has("dM_max"):
-            p[self.P.slice("dM_max")] = prob["dM_max"]
-        for ia, fr in enumerate(fracs):
-            fr = np.asarray(fr, float)
-            p[self.P.slice(f"frac{ia}")] = fr / fr.sum()
-        return p
-
-    def _tension(self, t, x, v, M, mode, prob) -> np.ndarray:
-        F = self.F
-        P = np.tile(np.append(np.asarray(prob["phys"], float), float(mode))[:, None], (1, t.size))
-        P[F.i_M, :] = M
-        return np.asarray(F.tension.map(t.size)(t[None, :], np.vstack([x, v]), 0.0, P)).ravel()
-
-    def initial(self, guess, durations: Sequence[float], fracs: Sequence[np.ndarray],
-                prob: Mapping[str, Any]) -> np.ndarray:
-        """An initial point from ``guess(t) -> (x, v, S, M)`` sampled at every node; the
-        tensions are made consistent with the sampled states and torques."""
-        W = self.W
-        w0 = np.zeros(self.nw)
-        w0[W.slice("Xinit")] = [prob["x0"], prob["v0"]]
-        t_arc = 0.0
-        tau = self.tau
-        d = self.degree
-        Mb = prob["Mmax"]
-        if self.objective == "peak":
-            Mb = float(prob.get("peak_guess", prob["Mmax"]))
-            w0[W.slice("peak")] = Mb
-        for ia, arc in enumerate(self.arcs):
-            n = arc.intervals
-            fr = np.asarray(fracs[ia], float)
-            fr = fr / fr.sum()
-            Dur = float(durations[ia])
-            b = t_arc + Dur * np.concatenate([[0.0], np.cumsum(fr)])
-            h = np.diff(b)
-            tc = (b[:-1, None] + h[:, None] * tau[None, 1:]).ravel()
-            t0s = b[:-1]
-            xc, vc, _, Mc_ = guess(tc)
-            x0s, v0s, _, M0_ = guess(t0s)
-            if arc.kind == "free":
-                U = np.clip(guess(0.5 * (b[:-1] + b[1:]))[3], -Mb, Mb)
-                w0[W.slice(f"U{ia}")] = U
-                Mc_, M0_ = np.repeat(U, d), U
-            elif arc.kind == "linear":
-                U = np.clip(guess(b)[3], -Mb, Mb)
-                w0[W.slice(f"U{ia}")] = U
-                Mc_ = (U[:-1, None] * (1 - tau[None, 1:]) + U[1:, None] * tau[None, 1:]).ravel()
-                M0_ = U[:-1]
-            elif arc.kind in ("upper", "lower"):
-                sgn = 1.0 if arc.kind == "upper" else -1.0
-                Mc_, M0_ = np.full(n * d, sgn * Mb), np.full(n, sgn * Mb)
-            else:
-                Mc_, M0_ = np.clip(Mc_, -Mb, Mb), np.clip(M0_, -Mb, Mb)
-                w0[W.slice(f"U{ia}")] = Mc_
-                w0[W.slice(f"U0_{ia}")] = M0_
-            w0[W.slice(f"t{ia}")] = b[1:]
-            w0[W.slice(f"X{ia}")] = np.column_stack([xc, vc]).ravel()
-            w0[W.slice(f"S{ia}")] = self._tension(tc, xc, vc, Mc_, arc.mode, prob)
-            w0[W.slice(f"S0_{ia}")] = self._tension(t0s, x0s, v0s, M0_, arc.mode, prob)
-            t_arc += Dur
-        return w0
-
-    @staticmethod
-    def _numbers(prob: Mapping[str, Any]) -> np.ndarray:
-        keys = ("Mmax", "x0", "v0", "taut_margin", "target", "T", "v_max", "dM_max")
-        vals = [np.nan if prob.get(k) is None else float(prob[k]) for k in keys]
-        return np.concatenate([vals, np.asarray(prob["phys"], float)])
-
-    def restart_point(self, prob: Mapping[str, Any], rel: float = RESTART_CHANGE) -> "Solution | None":
-        """The last solution of this NLP if it was solved for numbers within ``rel``
-        (relative) of ``prob``'s: a starting point for IPOPT closer than any guess (a
-        re-solve after a small parameter change); None otherwise."""
-        if self._last is None:
-            return None
-        old, _, sol = self._last
-        new = self._numbers(prob)
-        if not np.array_equal(np.isnan(old), np.isnan(new)):
-            return None
-        ok = ~np.isnan(new)
-        change = np.abs(new[ok] - old[ok]) / np.maximum(np.abs(old[ok]), 1e-3)
-        return sol if change.size == 0 or change.max() <= rel else None
-
-    def same_problem(self, prob: Mapping[str, Any], fracs: Sequence[np.ndarray]) -> "Solution | None":
-        """The last solution if it was solved for exactly these numbers on exactly this mesh:
-        a repeated call then returns the same answer, bit for bit, without a solve (a restart
-        from it would wander within the tolerance: 7774.896288 then 7774.896325 for case 1
-        ``effort``; an audit)."""
-        if self._last is None:
-            return None
-        old, old_fracs, sol = self._last
-        new = self._numbers(prob)
-        flat = _flat(fracs)
-        same = (np.array_equal(old, new, equal_nan=True) and old_fracs.shape == flat.shape
-                and np.array_equal(old_fracs, flat))
-        return sol if same else None
 
     @property
     def cold_solver(self):
@@ -492,8 +254,37 @@ class Transcription:
                                           self._nlp, self._solver_opts)
         return self._cold_solver
 
+    # -- numbers of a problem -------------------------------------------------------------
+    def bounds(self, prob: Mapping[str, Any]) -> tuple:
+        """lbw, ubw, lbg, ubg for a problem dict (:func:`~winchocp.ocp.bounds.nlp_bounds`)."""
+        return nlp_bounds(self, prob)
+
+    def parameters(self, prob: Mapping[str, Any], fracs: Sequence[np.ndarray]) -> np.ndarray:
+        """The NLP's parameter vector (:func:`~winchocp.ocp.bounds.nlp_parameters`)."""
+        return nlp_parameters(self, prob, fracs)
+
+    def initial(self, guess, durations: Sequence[float], fracs: Sequence[np.ndarray],
+                prob: Mapping[str, Any]) -> np.ndarray:
+        """An initial point from ``guess(t) -> (x, v, S, M)`` (:func:`~winchocp.ocp.initial.initial_point`)."""
+        return initial_point(self, guess, durations, fracs, prob)
+
+    def unpack(self, w: np.ndarray, fracs, prob) -> list[ArcSolution]:
+        """The arcs of a solution (:func:`~winchocp.ocp.unpack.unpack_solution`)."""
+        return unpack_solution(self, w, fracs, prob)
+
+    def restart_point(self, prob: Mapping[str, Any], rel: float = RESTART_CHANGE) -> Solution | None:
+        """The last solution if solved for numbers within ``rel`` of ``prob``'s, else None
+        (:meth:`~winchocp.ocp.restart.RestartMemory.restart_point`)."""
+        return self.memory.restart_point(prob, rel)
+
+    def same_problem(self, prob: Mapping[str, Any], fracs: Sequence[np.ndarray]) -> Solution | None:
+        """The last solution if solved for exactly these numbers on this mesh, else None
+        (:meth:`~winchocp.ocp.restart.RestartMemory.same_problem`)."""
+        return self.memory.same_problem(prob, fracs)
+
+    # -- solving --------------------------------------------------------------------------
     def solve(self, prob: Mapping[str, Any], fracs: Sequence[np.ndarray], w0: np.ndarray,
-              warm: "Solution | None" = None) -> Solution:
+              warm: Solution | None = None) -> Solution:
         """Solve for the numbers in ``prob`` from ``w0``; ``warm``: a solution of this same
         NLP whose multipliers start IPOPT too (a re-solve).  A failed solve is repeated
         from ``w0`` with IPOPT's default start."""
@@ -526,66 +317,17 @@ class Transcription:
                        objective=f, arcs=arcs, w=w, lam_g=lam_g, lam_x=lam_x,
                        peak=float(w[self.W.slice("peak")][0]) if self.objective == "peak" else None)
         if out.success:
-            self._last = (self._numbers(prob), _flat(fracs), out)
+            self.memory.remember(prob, fracs, out)
         return out
-
-    def unpack(self, w: np.ndarray, fracs, prob) -> list[ArcSolution]:
-        W, d, F, tau = self.W, self.degree, self.F, self.tau
-        out = []
-        t_arc = 0.0
-        x_prev = W.get(w, "Xinit")
-        Mb = float(W.get(w, "peak")[0, 0]) if self.objective == "peak" else prob["Mmax"]
-        for ia, arc in enumerate(self.arcs):
-            n = arc.intervals
-            fr = np.asarray(fracs[ia], float)
-            fr = fr / fr.sum()
-            Dur = float(W.get(w, f"t{ia}")[0, -1]) - t_arc
-            Xc = W.get(w, f"X{ia}")
-            Xall = np.hstack([x_prev, Xc])
-            Sc = W.get(w, f"S{ia}").reshape(n, d)
-            S0 = W.get(w, f"S0_{ia}").reshape(n, 1)
-            if arc.kind == "free":
-                Mn = np.repeat(W.get(w, f"U{ia}").reshape(n, 1), d + 1, axis=1)
-            elif arc.kind == "linear":
-                U = W.get(w, f"U{ia}").ravel()
-                Mn = U[:-1, None] * (1 - tau[None, :]) + U[1:, None] * tau[None, :]
-            elif arc.kind in ("upper", "lower"):
-                Mn = np.full((n, d + 1), Mb if arc.kind == "upper" else -Mb)
-            else:
-                Mn = np.hstack([W.get(w, f"U0_{ia}").reshape(n, 1),
-                                W.get(w, f"U{ia}").reshape(n, d)])
-            sol = ArcSolution(arc=arc, t0=t_arc, duration=Dur, frac=fr, X=Xall,
-                              S=np.hstack([S0, Sc]), M=Mn, taut=np.zeros((n, d + 1)))
-            tn = sol.node_times(tau).ravel()
-            xs = sol.node_states(d).reshape(2, -1)
-            pm = np.tile(np.asarray(prob["phys"], float)[:, None], (1, tn.size))
-            pm[F.i_M, :] = Mn.ravel()
-            pm = np.vstack([pm, np.full((1, tn.size), arc.mode)])
-            taut = np.asarray(F.point.map(tn.size)(tn[None, :], xs, sol.S.ravel()[None, :], pm)[2])
-            sol.taut = taut.reshape(n, d + 1)
-            out.append(sol)
-            x_prev = Xc[:, -1:]
-            t_arc += Dur
-        return out
-
-
-def _flat(fracs: Sequence[np.ndarray]) -> np.ndarray:
-    """The mesh fractions of all arcs as one vector."""
-    return np.concatenate([np.asarray(f, float).ravel() for f in fracs])
 
 
 def _call_quietly(solver: ca.Function, **args) -> dict:
     """``solver(**args)`` without CasADi's warning that the NLP has more equality
     constraints than unknowns: a structured NLP whose arcs all carry a bound or boundary
     torque is square up to dependent terminal conditions, by construction.  Anything else
-    CasADi prints goes on to stderr."""
-    sink = io.StringIO()
-    with contextlib.redirect_stderr(sink), contextlib.redirect_stdout(sink):
-        res = solver(**args)
-    for line in sink.getvalue().splitlines():
-        if line.strip() and "NLP is overconstrained" not in line:
-            print(line, file=sys.stderr)
-    return res
+    CasADi prints goes on to stderr (and into the error, should the call raise)."""
+    with captured_stderr(drop=("NLP is overconstrained",), replay=True, stdout=True, source="CasADi"):
+        return solver(**args)
 
 
 #: NLPs by structure and mesh (a refinement study builds one per mesh)

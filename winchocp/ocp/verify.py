@@ -9,22 +9,14 @@ does not go through :func:`winchocp.simulate` (whose torque is piecewise constan
 from __future__ import annotations
 
 import math
-from functools import lru_cache
-
 import casadi as ca
 import numpy as np
 
-from ..caching import cleared_with_the_others
+from ..caching import memoized
+from ..numerics import IDAS, buffered, captured_stderr, integrator
 from .parts import Solution, dae_functions
-from ..numerics import buffered
-from ..numerics import captured_stderr
 
 VERIFY_SUBSTEPS = 8
-
-
-def bound_torque(pr, sol: Solution) -> float:
-    """The torque bound of the problem: Mmax, or the peak itself for the ``peak`` objective."""
-    return sol.peak if pr.objective == "peak" else pr.Mmax
 
 
 # ---------------------------------------------------------------------------------------
@@ -39,23 +31,20 @@ VERIFY_RTOL = 1e-13
 VERIFY_FALLBACK = (1e-12, 1e-11, 1e-10)
 
 
-@cleared_with_the_others
-@lru_cache(maxsize=64)  # one per arc kind and output count: many after mesh refinements
-def _integrator(case: str, option_key: tuple, kind: str, points: int, tol: float = VERIFY_RTOL):
-    """IDAS over one span in normalised time, t = tk + hk tau, tau in [0, 1], with
-    ``points`` + 1 equidistant outputs.
+def _problem(case: str, option_key: tuple, kind: str) -> dict:
+    """The DAE of one re-simulated span in normalised time, t = tk + hk tau, tau in [0, 1],
+    for integrator ``kind``: ``fixed`` (the torque given in p), ``linear`` (a ramp from M0
+    to M1), ``taut``/``speed`` (the torque an algebraic unknown fixed by S/ms = margin,
+    resp. a = 0).
 
-    kind ``fixed``: torque given (in p); ``taut``/``speed``: the torque is an algebraic
-    unknown fixed by S/ms = margin, resp. a = 0.
-
-    The states are x, v and, as in the simulator (:mod:`winchocp.integrators`), the work of
-    the torque over the span, W = integral of M omega dt from 0.  W is there for its error
-    control: it starts at 0 at every restart and grows at M omega, hundreds of times faster
-    than x, so its absolute tolerance holds the first steps after a restart far tighter than
-    the relative one on x.  Without it IDAS let through local errors of ~1e-12 m per torque
-    step, which the open-loop instability of the hoist amplified into a false x_error of
-    2.3e-6 m for case 1 ``effort`` over 15 s (800 steps; the replayed control's true error,
-    by a closed form: 4.36e-8 m; the re-simulation now ends 9e-9 m from it).
+    The states are x, v and, as in the simulator, the work of the torque over the span,
+    W = integral of M omega dt from 0.  W is there for its error control: it starts at 0 at
+    every restart and grows at M omega, hundreds of times faster than x, so its absolute
+    tolerance holds the first steps after a restart far tighter than the relative one on x.
+    Without it IDAS lets through local errors of ~1e-12 m per torque step, which the
+    open-loop instability of the hoist amplifies: case 1 ``effort`` over 15 s (800 steps)
+    would be re-simulated 2.3e-6 m off target, where the replayed control's true error (a
+    closed form) is 4.36e-8 m; with W the re-simulation ends 9e-9 m from that.
     """
     F = dae_functions(case, option_key)
     dae = F.dae
@@ -66,35 +55,55 @@ def _integrator(case: str, option_key: tuple, kind: str, points: int, tol: float
 
     work = ca.SX.sym("W")
     ode, alg = ca.vertcat(hk * sub(dae.ode), hk * sub(dae.outputs["power"])), sub(dae.alg)
-    if kind == "linear":
-        M = dae.p[F.i_M]
-        rest = [dae.p[i] for i in range(dae.p.numel()) if i != F.i_M]
-        M0, M1 = ca.SX.sym("M0"), ca.SX.sym("M1")
-        ramp = M0 + (M1 - M0) * tau
-        spec = {"t": tau, "x": ca.vertcat(dae.x, work), "z": dae.z, "p": ca.vertcat(*rest, M0, M1, tk, hk),
-                "ode": ca.substitute(ode, M, ramp), "alg": ca.substitute(alg, M, ramp)}
-    elif kind in ("taut", "speed"):
+    span = dict(dae=dae, F=F, tau=tau, tk=tk, hk=hk, sub=sub, ode=ode, alg=alg)
+    return {"t": tau, "x": ca.vertcat(dae.x, work), **_TORQUES[kind](**span)}
+
+
+def _given_torque(dae, F, tau, tk, hk, sub, ode, alg) -> dict:
+    return {"z": dae.z, "p": ca.vertcat(dae.p, tk, hk), "ode": ode, "alg": alg}
+
+
+def _ramp(dae, F, tau, tk, hk, sub, ode, alg) -> dict:
+    M = dae.p[F.i_M]
+    rest = [dae.p[i] for i in range(dae.p.numel()) if i != F.i_M]
+    M0, M1 = ca.SX.sym("M0"), ca.SX.sym("M1")
+    ramp = M0 + (M1 - M0) * tau
+    return {"z": dae.z, "p": ca.vertcat(*rest, M0, M1, tk, hk),
+            "ode": ca.substitute(ode, M, ramp), "alg": ca.substitute(alg, M, ramp)}
+
+
+def _held(output: str, offset: bool):
+    """The torque as an algebraic unknown that holds ``output`` at the margin (``offset``)
+    or at zero."""
+    def spec(dae, F, tau, tk, hk, sub, ode, alg) -> dict:
         M = dae.p[F.i_M]
         rest = [dae.p[i] for i in range(dae.p.numel()) if i != F.i_M]
         margin = ca.SX.sym("margin")
-        extra = sub(dae.outputs["taut"]) - margin if kind == "taut" else sub(dae.outputs["a"])
-        spec = {"t": tau, "x": ca.vertcat(dae.x, work), "z": ca.vertcat(dae.z, M),
-                "p": ca.vertcat(*rest, tk, hk, margin), "ode": ode, "alg": ca.vertcat(alg, extra)}
-    else:
-        spec = {"t": tau, "x": ca.vertcat(dae.x, work), "z": dae.z, "p": ca.vertcat(dae.p, tk, hk), "ode": ode,
-                "alg": alg}
+        held = sub(dae.outputs[output]) - (margin if offset else 0)
+        return {"z": ca.vertcat(dae.z, M), "p": ca.vertcat(*rest, tk, hk, margin), "ode": ode,
+                "alg": ca.vertcat(alg, held)}
+    return spec
+
+
+#: integrator kind (:attr:`ArcKind.integrator <winchocp.ocp.arcs.base.ArcKind.integrator>`)
+#: -> how the torque enters the re-simulated DAE
+_TORQUES = {"fixed": _given_torque, "linear": _ramp, "taut": _held("taut", True), "speed": _held("a", False)}
+
+
+def _integrator(case: str, option_key: tuple, kind: str, points: int, tol: float = VERIFY_RTOL):
+    """IDAS over one span with ``points`` + 1 equidistant outputs (see :func:`_problem`).
+
+    Error control on x, v and W only (S and M follow from them; near x = l, where S -> 0, an
+    absolute tolerance on S would ask for x beyond double precision), with the absolute
+    tolerance (m, m/s, J) 100x below the relative one: at ``tol`` on both, the case of
+    :func:`_problem` is re-simulated 4.2e-8 m off its true end, with these 9e-9 m.
+    """
     grid = [float(s) for s in np.linspace(0.0, 1.0, points + 1)]
-    # error control on x, v and W only (S and M follow from them; near x = l, where S -> 0, an
-    # absolute tolerance on S would ask for x beyond double precision), with the absolute
-    # tolerance (m, m/s, J) 100x below the relative one: at tol on both, the case above was
-    # re-simulated 4.2e-8 m off its true end, with these 9e-9 m
-    opts = {"abstol": 1e-2 * tol, "reltol": tol, "max_num_steps": 500000, "disable_internal_warnings": True,
-            "suppress_algebraic": True}
-    return ca.integrator(f"verify_{case}_{kind}_{points}", "idas", spec, 0.0, grid, opts)
+    return integrator(f"verify_{case}_{kind}_{points}", IDAS(), lambda: _problem(case, option_key, kind), grid,
+                      tol, 1e-2 * tol, key=option_key, max_num_steps=500000)
 
 
-@cleared_with_the_others
-@lru_cache(maxsize=None)
+@memoized("verification outputs", 64)
 def _explicit(case: str, option_key: tuple):
     """(t, x, p) -> [taut; S; guard; d guard/dx (2); a] with S eliminated."""
     F = dae_functions(case, option_key)
@@ -105,13 +114,6 @@ def _explicit(case: str, option_key: tuple):
     out = ca.vertcat(sub(dae.outputs["taut"]), dae.S_explicit, guard, ca.jacobian(guard, dae.x).T,
                      sub(dae.ode[1]))
     return ca.Function("explicit", [dae.t, dae.x, dae.p], [out])
-
-
-def p_full(pr, M, mode: int) -> np.ndarray:
-    p = np.asarray(pr.model.p_vector(pr.values, mode), float)
-    p = np.tile(p[:, None], (1, np.size(M)))
-    p[pr.F.i_M, :] = M
-    return p
 
 
 def verify(pr, sol: Solution, substeps: int = VERIFY_SUBSTEPS) -> dict:
@@ -127,13 +129,12 @@ def verify(pr, sol: Solution, substeps: int = VERIFY_SUBSTEPS) -> dict:
     def explicit(t, x, p) -> np.ndarray:
         """The explicit-form outputs at one point, as a flat array."""
         return ex_call(t, x, p)[0].ravel()
-    Mb = bound_torque(pr, sol)
+    Mb = pr.bound_torque(sol)
     xk = np.array([pr.values["x0"], pr.values["v0"]], float)
     t_now = 0.0
     viol = 0.0
     calls = 0
     used_tol = [VERIFY_RTOL]
-    i_M = pr.F.i_M
 
     checks: dict[int, list] = {}    # mode -> [(tg, X, M)]: checked at once at the end
 
@@ -144,47 +145,24 @@ def verify(pr, sol: Solution, substeps: int = VERIFY_SUBSTEPS) -> dict:
         """Integrate ``dur`` from ``x_start``; torque M_val (fixed kinds) or algebraic."""
         nonlocal calls
         calls += 1
-        kind = arc.kind if arc.kind in ("taut", "speed", "linear") else "fixed"
+        kind = arc.spec.integrator
         for tol in (VERIFY_RTOL,) + VERIFY_FALLBACK:
-            for offset in (False, True):
-                try:
-                    out = _span(arc, t0, dur, x_start, M_val, pts, kind, tol, offset)
-                except RuntimeError as err:
-                    if tol == VERIFY_FALLBACK[-1] and (offset or "IDACalcIC" not in str(err)):
-                        raise
-                    if offset or "IDACalcIC" not in str(err):
-                        break  # the next, looser tolerance
-                    continue  # IDACalcIC's line search: again from an offset guess
-                used_tol[0] = max(used_tol[0], tol)
-                return out
+            try:
+                out = _span(arc, t0, dur, x_start, M_val, pts, kind, tol)
+            except RuntimeError:
+                if tol == VERIFY_FALLBACK[-1]:
+                    raise
+                continue  # the next, looser tolerance
+            used_tol[0] = max(used_tol[0], tol)
+            return out
 
-    def _span(arc, t0, dur, x_start, M_val, pts, kind, tol, offset=False):
-        """One IDAS run.  ``offset``: hand IDACalcIC algebraic values off by 1 + |z| (its line
-        search is seen to fail on values that are already consistent; the algebraic
-        equations are affine in S and M, so one Newton step corrects the offset)."""
+    def _span(arc, t0, dur, x_start, M_val, pts, kind, tol):
+        """One IDAS run of integrator ``kind`` (the arc kind's inputs and torque)."""
         I = buffered(_integrator(pr.case, pr.option_key, kind, pts, tol))  # outputs: xf, zf, ...
-        M_start = M_val[0] if kind == "linear" else M_val
-        p = np.asarray(pr.model.p_vector(dict(pr.values, M=float(M_start)), arc.mode), float)
-        S0 = float(explicit(t0, x_start, p)[1])
-        shift = (lambda z: z + 1.0 + np.abs(z)) if offset else (lambda z: z)  # noqa: E731
-        x_w = np.append(x_start, 0.0)  # and the work W from 0 (see _integrator)
-        if kind == "linear":
-            res = I(x_w, shift(S0), np.concatenate([np.delete(p, i_M), [M_val[0], M_val[1], t0, dur]]))
-            M = M_val[0] + (M_val[1] - M_val[0]) * np.linspace(0.0, 1.0, pts + 1)
-        elif arc.algebraic_control:
-            # consistent torque: S/ms (taut) or a (speed) is affine in M
-            row = 0 if kind == "taut" else 5
-            goal = pr.margin if kind == "taut" else 0.0
-            e0 = explicit(t0, x_start, p_full(pr, 0.0, arc.mode)[:, 0])
-            e1 = explicit(t0, x_start, p_full(pr, 1.0, arc.mode)[:, 0])
-            M_c = (goal - e0[row]) / (e1[row] - e0[row])
-            S_c = e0[1] + M_c * (e1[1] - e0[1])
-            res = I(x_w, shift(np.array([S_c, M_c])), np.concatenate([np.delete(p, i_M), [t0, dur, pr.margin]]))
-            M = res[1][1]
-        else:
-            res = I(x_w, shift(S0), np.concatenate([p, [t0, dur]]))
-            M = np.full(pts + 1, float(M_val))
-        return t0 + dur * np.linspace(0.0, 1.0, pts + 1), res[0][:2], M
+        z0, p = arc.spec.replay_inputs(pr, explicit, arc.mode, t0, dur, x_start, M_val)
+        x_w = np.append(x_start, 0.0)  # and the work W from 0 (see _problem)
+        res = IDAS().call(I, x_w, z0, p)
+        return t0 + dur * np.linspace(0.0, 1.0, pts + 1), res[0][:2], arc.spec.replay_torque(M_val, res, pts)
 
     try:
         with captured_stderr():    # SUNDIALS' messages (of spans retried at a looser tolerance)
@@ -197,7 +175,7 @@ def verify(pr, sol: Solution, substeps: int = VERIFY_SUBSTEPS) -> dict:
                     failure=f"the IDAS re-simulation failed after t = {reached:.6g} s: {reason}")
     for mode, parts in checks.items():   # S/ms, |M| and |v| on the re-simulation grid
         tg, X, M = (np.concatenate(z, axis=-1) for z in zip(*parts))
-        E = np.asarray(ex.map(tg.size)(tg[None, :], X, p_full(pr, M, mode)))
+        E = np.asarray(ex.map(tg.size)(tg[None, :], X, pr.p_columns(M, mode)))
         v = [pr.margin - E[0].min(), np.max(np.abs(M)) - pr.Mmax]
         if pr.v_max is not None:
             v.append(np.max(np.abs(X[1])) - pr.v_max)
@@ -214,21 +192,14 @@ def _replay(pr, sol: Solution, span, explicit, check, xk, t_now: float, Mb: floa
         arc = a.arc
         nxt = sol.arcs[ia + 1].arc if ia + 1 < len(sol.arcs) else None
         mode_change = nxt is not None and nxt.mode != arc.mode
-        h = a.duration * a.frac
-        if arc.kind == "free":
-            pieces = [(h[k], a.M[k, 0], substeps) for k in range(a.n)]
-        elif arc.kind == "linear":
-            pieces = [(h[k], (a.M[k, 0], a.M[k, -1]), substeps) for k in range(a.n)]
-        else:
-            M_val = {"upper": Mb, "lower": -Mb}.get(arc.kind, a.M[0, 0])
-            pieces = [(a.duration, M_val, a.n * substeps)]
+        pieces = arc.spec.replay_pieces(a, Mb, substeps)
         for j, (dur, M_val, pts) in enumerate(pieces):
             x_start = xk.copy()
             tg, X, M = span(arc, t_now, dur, x_start, M_val, pts)
             if j == len(pieces) - 1 and mode_change:
                 # the model switches mode where the guard vanishes: move the arc end there
                 for _ in range(8):
-                    E = explicit(tg[-1], X[:, -1], p_full(pr, M[-1], arc.mode)[:, 0])
+                    E = explicit(tg[-1], X[:, -1], pr.p_columns(M[-1], arc.mode)[:, 0])
                     gval, gdot = E[2], E[3] * X[1, -1] + E[4] * E[5]
                     if abs(gval) < 1e-13 * max(1.0, pr.values["l"]) or gdot == 0.0:
                         break
@@ -238,8 +209,3 @@ def _replay(pr, sol: Solution, span, explicit, check, xk, t_now: float, Mb: floa
             xk = X[:, -1]
             t_now = float(tg[-1])
     return xk, t_now
-
-
-# ---------------------------------------------------------------------------------------
-# the driver
-# ---------------------------------------------------------------------------------------
