@@ -4,6 +4,7 @@ Paper eq. (3.1)-(3.6).  Rope: ``ms a = S - ms g``; drum: ``J eps = M - r S`` wit
 ``J = (Mb/2 + mb) r^2`` not differentiated in time, which combines to eq. (3.6)
 ``(m + Mb/2) r a = M - r ms g``.  Option ``differentiate_inertia`` reproduces the mistake
 the paper warns against, ``J eps + (dJ/dt) omega`` with ``dJ/dt = (m/l) v r^2``.
+See ``docs/model.md``, "Case 1".
 """
 from __future__ import annotations
 

@@ -8,6 +8,7 @@ ground and the case is case 1 with ``ms = m (l - x)/l``.  The simulator switches
 
 Option ``flux``: ``paper`` uses ``sgn(v) rho v^2`` (the flux opposes the motion also while
 paying out, as eq. 3.10 is printed); ``pickup`` applies ``rho v^2`` only while v > 0.
+See ``docs/model.md``, "Case 2".
 """
 from __future__ import annotations
 

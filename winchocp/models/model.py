@@ -32,7 +32,7 @@ class EventSpec:
     by the integration tolerance in the rest of the run is no event; with ``grazes``, neither
     is one that turns back within that tolerance.  ``speed``: the guard is v, its rate a: a
     crossing at which v would not change by its tolerance in the rest of the run is no event
-    (see simulate._drop_grazes).
+    (``docs/model.md``, "Events").
     """
 
     name: str
@@ -63,9 +63,11 @@ class Symbols:
 class Physics:
     """What a case returns from :meth:`Model.physics` (all CasADi expressions).
 
-    ``drum`` is the drum equation as a residual linear in ``a`` and ``S``; ``f`` the rope
-    force per unit hanging mass beyond gravity and inertia (momentum flux, N/kg);
-    ``kinetic``/``potential`` the mechanical energy where the case conserves it.
+    ``ms``, ``mb``: hanging and wound mass (kg); ``r``: the radius at which the rope leaves
+    the drum (m); ``omega``: the drum's angular velocity (rad/s).  ``drum`` is the drum
+    equation as a residual linear in ``a`` and ``S``; ``f`` the rope force per unit hanging
+    mass beyond gravity and inertia (momentum flux, N/kg); ``kinetic``/``potential`` the
+    mechanical energy (J) where the case conserves it; ``extra`` further named outputs.
     """
 
     ms: Any
@@ -80,7 +82,16 @@ class Physics:
 
 
 class Model:
-    """Base class of the four cases.  Subclasses set the class attributes and ``physics``."""
+    """Base class of the cases.  Subclasses set the class attributes and ``physics``.
+
+    A new drum is a subclass registered with :func:`~winchocp.models.register_model`: its
+    ``name`` (and ``aliases``), ``parameters`` (each with unit, default, range and
+    description; the solvers expect the torque ``M``, the rope length ``l``, the gravity
+    ``g`` and the initial state ``x0``, ``v0``), ``options``, ``modes`` and
+    ``extra_events``, the default ``t_end``, the optimal-control data ``ocp_T`` and
+    ``holding_torque_hint``, and :meth:`physics`.  The equations it states are described in
+    ``docs/model.md``.
+    """
 
     name: str = ""
     aliases: tuple[str, ...] = ()

@@ -1,6 +1,7 @@
 """Declarations of a model's inputs: :class:`Parameter` (a number with unit, paper default
 and valid range) and :class:`Option` (a discrete modelling choice), and the parameters the
-cases share (:func:`common_parameters`)."""
+cases share (:func:`common_parameters`; their symbols are those of ``docs/model.md``,
+"Notation")."""
 from __future__ import annotations
 
 import math
@@ -104,7 +105,7 @@ def common_parameters(**defaults: float) -> dict[str, Parameter]:
         "x0": Parameter("x0", "m", 0.0, "initial wound length (0 <= x0 <= l)", low=0.0,
                         low_open=False, role="initial"),
         # bounded by the speed of light: the model is Newtonian, and near |v0| ~ 1e150 m/s
-        # (v0^2 close to the double range) IDAS was seen never to return
+        # (v0^2 close to the double range) IDAS does not return
         "v0": Parameter("v0", "m/s", 0.0, "initial winding speed", role="initial",
                         low=-SPEED_OF_LIGHT, high=SPEED_OF_LIGHT),
     }

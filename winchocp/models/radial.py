@@ -9,6 +9,8 @@ and is solved for it.  Option ``inertia`` selects J (the paper is not consistent
 - ``paper``: ``(Mb r^2 + mb (r^2 - r0^2))/2`` as printed in (3.24);
 - ``paper-components``: ``Mb r0^2/2 + mb (r^2 - r0^2)/2`` from (3.14) + (3.15);
 - ``annulus``: ``Mb r0^2/2 + mb (r^2 + r0^2)/2``, a thick cylinder of rope.
+
+See ``docs/model.md``, "Case 3".
 """
 from __future__ import annotations
 
@@ -33,7 +35,7 @@ class Radial(Model):
         Option("bending", (True, False), True,
                "true: include the bending moment Mg = ms r'' (l - x)/2 (eq. 3.24); false: eq. 3.25"),
         Option("inertia", ("paper", "paper-components", "annulus"), "paper",
-               "moment of inertia of drum + wound rope (see physics.md)"),
+               "moment of inertia of drum + wound rope (see docs/model.md)"),
     )
     t_end = 20.0
     ocp_T = 6.0  #: s (the minimum hoisting time at Mmax = 80 N m is 3.64 s)

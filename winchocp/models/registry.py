@@ -2,6 +2,7 @@
 
 :func:`register_model` adds a :class:`~winchocp.models.Model` subclass (or instance) under its
 ``name`` and ``aliases``; every solver then finds it by name through :func:`get_model`.
+What a model declares is described in :mod:`winchocp.models.model` and ``docs/model.md``.
 """
 from __future__ import annotations
 

@@ -4,7 +4,7 @@ Paper eq. (3.26)-(3.33).  ``J = (Mb + mb) r^2`` (3.28)-(3.29) with the wound mas
 differentiating, so ``dJ/dt = 2 (Mb + mb) r alpha`` (the Coriolis term of 3.33).  Rope length
 and rotation are linked by ``x = phi r`` (3.31): ``omega = (v r - x alpha)/r^2`` and
 ``eps = (a r - 2 r alpha omega)/r^2`` (3.32, r'' = 0).  Drum: ``J eps + dJ/dt omega = M - r S``.
-The equations depend on t explicitly.
+The equations depend on t explicitly.  See ``docs/model.md``, "Case 4".
 """
 from __future__ import annotations
 

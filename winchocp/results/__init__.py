@@ -1,10 +1,18 @@
-"""Result dataclasses: frozen, read-only numpy arrays, ``status``, ``message``,
-``to_dict()``/``to_json()``.  They import no solver: the solvers fill them."""
+"""Result dataclasses: frozen, read-only numpy arrays; every result derives from
+:class:`Result` (``success``, ``status``, ``message``, ``to_dict()``/``to_json()``, a one-line
+``repr``).  They import no solver: the solvers fill them.
+
+Also here for the solvers and the command line: :func:`jsonable` (JSON values of numpy
+data), the array and CSV columns of a trajectory, the JSON keys of an optimal control, and
+:func:`pack_trajectories` / :func:`unpack_trajectories` (many runs as a few arrays)."""
 from __future__ import annotations
 
-from .optimal import MeshInfo, OptimalResult, Verification
+from .base import Result, jsonable
+from .optimal import JSON_FIELDS, MeshInfo, OptimalResult, Verification
 from .threshold import ThresholdResult
-from .trajectory import EventRecord, SolverStats, Trajectory
+from .trajectory import (ARRAY_FIELDS, CSV_COLUMNS, EventRecord, SolverStats, Trajectory, pack_trajectories,
+                         unpack_trajectories)
 
-__all__ = ["EventRecord", "MeshInfo", "OptimalResult", "SolverStats", "ThresholdResult", "Trajectory",
-           "Verification"]
+__all__ = ["ARRAY_FIELDS", "CSV_COLUMNS", "EventRecord", "JSON_FIELDS", "MeshInfo", "OptimalResult", "Result",
+           "SolverStats", "ThresholdResult", "Trajectory", "Verification", "jsonable", "pack_trajectories",
+           "unpack_trajectories"]

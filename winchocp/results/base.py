@@ -1,4 +1,6 @@
-"""Shared serialisation of result dataclasses."""
+"""What every result shares: :class:`Result` (``success``, ``status``, ``message``,
+``to_dict()``, ``to_json()``, a short ``repr``), :class:`Record` (frozen dataclasses with
+read-only arrays), and their serialisation (:func:`jsonable`)."""
 from __future__ import annotations
 
 import dataclasses
@@ -33,9 +35,9 @@ def jsonable(value: Any) -> Any:
 
 def freeze_arrays(result: Any) -> None:
     """Make the numpy arrays of a result dataclass read-only, those inside its dict and tuple
-    fields too: frozen means the numbers as well, not only the attributes (``res.M[:] = 0``
-    used to change what ``torque_schedule()`` returned).  In place: an array handed to
-    ``dataclasses.replace`` becomes read-only itself."""
+    fields too: frozen means the numbers as well, not only the attributes (a writable
+    ``res.M`` would let ``res.M[:] = 0`` change what ``torque_schedule()`` returns).  In
+    place: an array handed to ``dataclasses.replace`` becomes read-only itself."""
     def walk(value: Any) -> None:
         if isinstance(value, np.ndarray):
             value.flags.writeable = False
@@ -49,8 +51,8 @@ def freeze_arrays(result: Any) -> None:
         walk(getattr(result, f.name))
 
 
-class ResultMixin:
-    """``to_dict`` / ``to_json`` for frozen result dataclasses, whose arrays are read-only."""
+class Record:
+    """A frozen dataclass whose arrays are read-only, with ``to_dict`` / ``to_json``."""
 
     def __post_init__(self) -> None:
         freeze_arrays(self)
@@ -60,7 +62,50 @@ class ResultMixin:
         freeze_arrays(self)
 
     def to_dict(self) -> dict:
+        """Every field as a JSON value (arrays as lists, non-finite numbers as None)."""
         return {f.name: jsonable(getattr(self, f.name)) for f in dataclasses.fields(self)}
 
-    def to_json(self, indent: int | None = None) -> str:
-        return json.dumps(self.to_dict(), indent=indent)
+    def to_json(self, indent: int | None = None, **flags: Any) -> str:
+        """:meth:`to_dict` as a JSON string (``flags`` are passed on to it)."""
+        return json.dumps(self.to_dict(**flags), indent=indent)
+
+
+class Result(Record):
+    """The base of :class:`~winchocp.Trajectory`, :class:`~winchocp.ThresholdResult` and
+    :class:`~winchocp.OptimalResult`.
+
+    Every result has the fields ``case`` (the case name), ``status`` (a short word: the
+    terminal event of a simulation, ``verified`` for a threshold, ``optimal`` for an optimal
+    control, or the reason it is not) and ``message`` (one human-readable sentence, possibly
+    empty); the property :attr:`success` says whether ``status`` is the good outcome.
+    :meth:`to_dict` / :meth:`to_json` give JSON values; ``repr()`` is one line (case, status,
+    the headline number, events, points), :meth:`summary` a few lines.  A subclass sets
+    :meth:`_headline`, and passes ``repr=False`` to its dataclass decorator so that this
+    ``__repr__`` is not replaced by the generated one (which prints every array).
+    """
+
+    case: str
+    status: str
+    message: str
+
+    @property
+    def success(self) -> bool:  # pragma: no cover - every result class overrides it
+        """Whether ``status`` is the good outcome of the computation."""
+        raise NotImplementedError
+
+    def _headline(self) -> list[str]:  # pragma: no cover - every result class overrides it
+        """The parts of the one-line ``repr`` after the status."""
+        raise NotImplementedError
+
+    def summary(self) -> str:  # pragma: no cover - every result class overrides it
+        """A few human-readable lines."""
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        parts = ", ".join(self._headline())
+        return f"<{type(self).__name__} {self.case}: {self.status}{', ' if parts else ''}{parts}>"
+
+
+def counted(n: int, word: str) -> str:
+    """``"1 event"``, ``"3 events"``: ``n`` and ``word``, plural unless n is 1."""
+    return f"{n} {word}{'' if n == 1 else 's'}"

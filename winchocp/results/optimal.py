@@ -1,13 +1,12 @@
 """The result of an optimal-control solve: :class:`OptimalResult`."""
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from .base import freeze_arrays, jsonable
+from .base import Result, counted, jsonable
 
 #: The keys of :meth:`OptimalResult.to_dict` (the CLI's JSON), in order.
 JSON_FIELDS = ("case", "objective", "status", "T", "objective_value", "iterations", "solve_s",
@@ -21,8 +20,8 @@ JSON_FIELDS = ("case", "objective", "status", "T", "objective_value", "iteration
 
 @dataclass(frozen=True)
 class Verification:
-    """IDAS re-simulation of the optimal control: ``x_error`` = |x(T) - target| (m),
-    ``v_error`` = |v(T)| (m/s), ``max_path_violation`` (N/kg or N m, see OptimalResult);
+    """IDAS re-simulation of the optimal control: ``x_error`` = ``|x(T) - target|`` (m),
+    ``v_error`` = ``|v(T)|`` (m/s), ``max_path_violation`` (N/kg or N m, see OptimalResult);
     NaN with the reason in ``message`` where the re-simulation failed (or was not asked for)."""
 
     x_error: float
@@ -57,8 +56,8 @@ class MeshInfo:
                 "first_intervals": self.first_intervals}
 
 
-@dataclass(frozen=True, eq=False)
-class OptimalResult:
+@dataclass(frozen=True, eq=False, repr=False)
+class OptimalResult(Result):
     """An optimal torque profile and its trajectory.
 
     ``T`` (s) is the final time, ``objective_value`` the optimum (s for ``time``,
@@ -66,7 +65,8 @@ class OptimalResult:
     converged on the final mesh and the result meets the stated tolerances (``tolerances``:
     the objective's error estimate, the re-simulation's state errors and path violation),
     else IPOPT's return status -- ``Solve_Succeeded`` where IPOPT converged but a tolerance
-    was not met; ``converged`` tells whether the tolerances were met, ``message`` says why not.
+    was not met; ``converged`` tells whether the tolerances were met, ``message`` says why not,
+    and :attr:`success` whether ``status`` is ``optimal``.
     ``iterations`` counts the IPOPT iterations of all solves, ``solve_s`` is the wall time of
     the whole call (guess simulation, NLP builds, solves, refinement, verification) and
     ``ipopt_s`` the part spent in IPOPT; ``history`` lists every solve.
@@ -78,16 +78,16 @@ class OptimalResult:
     model output at any times from the collocation polynomials.
 
     ``arcs`` lists the arc structure: ``(kind, mode, t_start, t_end, intervals)`` with kind
-    ``upper``/``lower`` (|M| at its bound), ``taut`` (boundary arc S/ms = taut_margin),
-    ``speed`` (|v| = v_max), ``free`` (piecewise-constant torque) or ``linear``
+    ``upper``/``lower`` (``|M|`` at its bound), ``taut`` (boundary arc S/ms = taut_margin),
+    ``speed`` (``|v| = v_max``), ``free`` (piecewise-constant torque) or ``linear``
     (continuous piecewise-linear torque, ``control="linear"``).  ``switching_times``
     are the junctions where the kind changes, and the times where the torque leaves or meets
     its bound inside an interior arc (a bang arc next to an interior arc stays part of it,
     e.g. case 1 ``effort``: full torque until 0.42 s).  ``mode_switch_times``: where the
     model changes mode (case 2: the rope end leaves the ground).  ``verification`` holds the IDAS
     re-simulation of the optimal control from the initial state: ``x_error``
-    = |x(T) - target| (m), ``v_error`` = |v(T)| (m/s), ``max_path_violation`` (largest
-    violation of S/ms >= taut_margin in N/kg, |M| <= Mmax in N m and, if set, |v| <= v_max
+    = ``|x(T) - target|`` (m), ``v_error`` = ``|v(T)|`` (m/s), ``max_path_violation`` (largest
+    violation of S/ms >= taut_margin in N/kg, ``|M| <= Mmax`` in N m and, if set, ``|v| <= v_max``
     in m/s, on a fine grid).
     """
 
@@ -121,12 +121,15 @@ class OptimalResult:
     message: str = ""
     _sampler: Any = field(default=None, repr=False, compare=False)
 
-    def __post_init__(self) -> None:
-        freeze_arrays(self)
+    @property
+    def success(self) -> bool:
+        """True when IPOPT converged and the stated tolerances are met (``status`` is
+        ``optimal``)."""
+        return self.status == "optimal"
 
-    def __setstate__(self, state: dict) -> None:  # pickle, copy.deepcopy: read-only again
-        self.__dict__.update(state)
-        freeze_arrays(self)
+    def _headline(self) -> list[str]:
+        return [f"objective {self.objective} = {self.objective_value:.10g}, T = {self.T:.10g} s",
+                counted(len(self.switching_times), "switching time"), counted(self.t.size, "point")]
 
     # -- evaluation -------------------------------------------------------------------------
     def sample(self, name: str, t) -> np.ndarray | float:
@@ -160,9 +163,11 @@ class OptimalResult:
         return out
 
     def to_json(self, indent: int | None = None, trajectory: bool = False) -> str:
-        return json.dumps(self.to_dict(trajectory=trajectory), indent=indent)
+        """:meth:`to_dict` as a JSON string."""
+        return super().to_json(indent, trajectory=trajectory)
 
     def summary(self) -> str:
+        """A few human-readable lines."""
         ver, mesh = self.verification, self.mesh
         sw = ", ".join(f"{s:.9g}" for s in self.switching_times) or "none"
         lines = [

@@ -7,11 +7,11 @@ from typing import Any
 
 import numpy as np
 
-from .base import ResultMixin, jsonable
+from .base import Result, counted, jsonable
 
 
-@dataclass(frozen=True, eq=False)
-class ThresholdResult(ResultMixin):
+@dataclass(frozen=True, eq=False, repr=False)
+class ThresholdResult(Result):
     """The smallest constant torque that winds the whole rope from rest, and its derivatives.
 
     ``threshold`` M* (N m); ``sensitivities`` maps every physical parameter of the case to
@@ -42,7 +42,7 @@ class ThresholdResult(ResultMixin):
     message: str
     static_torque: float  #: ms(x0) g r(x0), the torque that just starts the motion (N m)
     static_max: float  #: max over x in [x0, l] of the gravity torque ms g r (N m), at t = 0
-    residual: float  #: |G(M*)| at the solution (m^2/s^2 for x-domain, m/s otherwise)
+    residual: float  #: ``|G(M*)|`` at the solution (m^2/s^2 for x-domain, m/s otherwise)
     #: estimated absolute error of M* (N m): last Newton step (+ the horizon error in the time domain)
     error_estimate: float
     #: dx*/dp of the touching point (x-domain only; used by continuation)
@@ -54,8 +54,14 @@ class ThresholdResult(ResultMixin):
     atol: float = math.nan
 
     @property
-    def ok(self) -> bool:
+    def success(self) -> bool:
+        """True when the simulations on both sides of M* confirmed it (``status`` is
+        ``verified``)."""
         return self.status == "verified"
+
+    def _headline(self) -> list[str]:
+        return [f"M* = {self.threshold:.10g} N m ({self.method})",
+                counted(self.iterations, "Newton iteration"), counted(self.integrations, "integration")]
 
     def report(self) -> dict[str, Any]:
         """The JSON printed by ``winchocp threshold --json`` (the issue's fields first)."""
