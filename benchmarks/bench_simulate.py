@@ -7,7 +7,7 @@ Side by side in one process, interleaved (A B C D, A B C D, ...), median of the 
 1. per case, paper data, rtol = 1e-10, atol = 1e-12 everywhere: ``winchocp.simulate`` with
    method idas and cvodes (integrators built by a warm-up run first, then reused) against
    ``solve_ivp`` LSODA and Radau with a hand-written right-hand side (plain Python/numpy,
-   written here from physics.md, not taken from the package) and the same events (the
+   written here from docs/model.md, not taken from the package) and the same events (the
    terminal fully_wound / rope_unwound / slack, and the recorded stalled / drum_reversed;
    case 2 restarts at ground_cleared as the package does).  scipy is given the same output
    grid (``t_eval``).  Radau gets no Jacobian (finite differences), as a user would write it.
@@ -68,7 +68,7 @@ REF_RTOL, REF_ATOL = 1e-13, 1e-15
 TOLERANCE = {"ex1": 1e-6, "ex2": 1e-6, "ex3": 1e-6, "ex4": 2e-4}
 
 
-# -- hand-written right-hand sides (physics.md) -----------------------------------------------
+# -- hand-written right-hand sides (docs/model.md) -----------------------------------------------
 def make_problem(case: str, p: dict, options: dict | None = None):
     """(phases, y0): each phase is (rhs, events, acc) for solve_ivp; events as in the package."""
     options = options or {}

@@ -1,12 +1,12 @@
 """Independent reference implementation of the four cases (for the tests only).
 
-Written by hand from ``/work/shared/physics.md`` with numpy and scipy; nothing here imports
-``winchocp``.  Every case is reduced to an explicit ODE  x' = v,  v' = a(t, x, v)  by solving
-the drum equation together with the free-rope equation  S = ms (a + g + f)  for ``a``
-(both are linear in ``a`` and ``S``).  :func:`integrate` integrates it with
-``scipy.integrate.solve_ivp`` (DOP853, rtol 1e-12, atol 1e-14) segment by segment (torque
-breaks, mode switches of case 2), with the events of physics.md located by scipy's event
-machinery on the dense output.
+Written by hand from ``docs/model.md`` (the model's write-up in this repository) with numpy
+and scipy; nothing here imports ``winchocp``.  Every case is reduced to an explicit ODE
+x' = v,  v' = a(t, x, v)  by solving the drum equation together with the free-rope equation
+S = ms (a + g + f)  for ``a`` (both are linear in ``a`` and ``S``).  :func:`integrate`
+integrates it with ``scipy.integrate.solve_ivp`` (DOP853, rtol 1e-12, atol 1e-14) segment by
+segment (torque breaks, mode switches of case 2), with the events of docs/model.md located
+by scipy's event machinery on the dense output.
 
 Closed forms (case 1, from rest at x0 = 0): ``a = c + k^2 x`` with
 ``k^2 = m g / (l (m + Mb/2))``, ``c = (M/r - m g)/(m + Mb/2)``, hence
@@ -23,7 +23,7 @@ from scipy.integrate import solve_ivp
 
 G = 9.81
 
-#: Paper data per case (physics.md), the default options, and the package's default t_end.
+#: Paper data per case (docs/model.md), the default options, and the package's default t_end.
 DEFAULTS = {
     "ex1": dict(M=49.25, l=20.0, m=20.0, Mb=10.0, r=0.25, g=G, x0=0.0, v0=0.0),
     "ex2": dict(M=60.0, l=80.0, m=80.0, Mb=10.0, r=0.25, h=20.0, g=G, x0=0.0, v0=0.0),
@@ -237,7 +237,7 @@ class RefResult:
 
 
 def _event_specs(c: Case, mode: int):
-    """(name, guard(t, y), direction, action, to_mode) of physics.md for one mode."""
+    """(name, guard(t, y), direction, action, to_mode) of docs/model.md for one mode."""
     p = c.p
     l = p["l"]
     specs = [
@@ -446,3 +446,22 @@ def state_errors(tr, ref: RefResult):
     M = ref.torque(np.maximum(tr.t - 1e-9, 0.0))
     S_ref = reference_outputs(ref, tr.t, y[0], y[1], tr.mode, M)["S"]
     return np.abs(tr.x - y[0]), np.abs(tr.v - y[1]), np.abs(tr.S - S_ref)
+
+
+# -- optimal control ------------------------------------------------------------------------
+def torque_gain(c: Case, t, x, v, mode=0):
+    """da/dM (1/(kg m)): the drum equation is affine in the torque for every case, so the
+    acceleration is a(M) = a(0) + M da/dM with da/dM = 1/(effective inertia / r)."""
+    a0 = c.accel(t, x, v, 0.0, mode)
+    return c.accel(t, x, v, 1.0, mode) - a0
+
+
+def taut_torque(c: Case, t, x, v, margin=0.0, mode=0):
+    """Torque (N m) on the boundary arc S/ms = ``margin`` (N/kg) of the taut-rope constraint.
+
+    The rope equation S = ms (a + g + f) fixes a = margin - g - f there (``margin`` = 0: the
+    hanging rope falls freely, S = 0); the drum equation, affine in M, then gives
+    M = (a - a(M = 0)) / (da/dM).
+    """
+    a_boundary = margin - c.p["g"] - c.flux(v, mode)
+    return (a_boundary - c.accel(t, x, v, 0.0, mode)) / torque_gain(c, t, x, v, mode)

@@ -26,21 +26,21 @@ from winchocp import (EventRecord, IntegrationError, MODELS, ParameterError, Tra
 
 ROOT = Path(__file__).resolve().parent.parent
 
-#: the paper's data sets (physics.md); g = 9.81 and x0 = v0 = 0 for every case
+#: the paper's data sets (docs/model.md); g = 9.81 and x0 = v0 = 0 for every case
 PAPER = {
     "ex1": dict(l=20, M=49.25, Mb=10, r=0.25, m=20),
     "ex2": dict(l=80, M=60, Mb=10, r=0.25, m=80, h=20, x0=0),
     "ex3": dict(l=20, M=50, Mb=10, r0=0.25, m=20, gr=0.02),
     "ex4": dict(l=20, Mb=10, r0=0.1, alpha=0.1, m=20, M=40.254),
 }
-#: parameter names exactly as physics.md names them
+#: parameter names exactly as docs/model.md names them
 NAMES = {
     "ex1": {"M", "l", "m", "Mb", "r", "g", "x0", "v0"},
     "ex2": {"M", "l", "m", "Mb", "r", "g", "x0", "v0", "h"},
     "ex3": {"M", "l", "m", "Mb", "r0", "g", "x0", "v0", "gr"},
     "ex4": {"M", "l", "m", "Mb", "r0", "g", "x0", "v0", "alpha"},
 }
-#: options and their paper defaults (physics.md)
+#: options and their paper defaults (docs/model.md)
 OPTIONS = {
     "ex1": {"differentiate_inertia": ((False, True), False)},
     "ex2": {"flux": (("paper", "pickup"), "paper")},
@@ -377,7 +377,7 @@ def test_ode_form_is_the_dae_with_S_eliminated(case, opts):
 
 def test_case4_closed_form_acceleration():
     """Independent check of one DAE: in case 4 the Coriolis terms cancel and
-    (Mb + m) r(t) a = M - ms g r(t) (physics.md, eq. 3.33)."""
+    (Mb + m) r(t) a = M - ms g r(t) (docs/model.md, eq. 3.33)."""
     dae = get_model("ex4").dae()
     rng = np.random.default_rng(7)
     f = dae.acceleration_function

@@ -1,6 +1,6 @@
 """Energy balance of case 1 (the only case whose mechanical energy the package reports).
 
-Correct equation (physics.md): the whole rope + drum is a constant-mass system, so the work
+Correct equation (docs/model.md): the whole rope + drum is a constant-mass system, so the work
 of the torque W = int M omega dt equals the change of kinetic + potential energy,
 K = (Mb/2 + m) v^2/2, P = -rho g (l - x)^2/2.  With omega = v/r and constant M, W = M x/r
 exactly.  The mistaken equation (differentiate_inertia = true) adds the drag torque
@@ -29,8 +29,10 @@ def test_case1_energy_balance(method):
     W = tr.extra["work"]
     assert tr.status == "fully_wound"
     assert W[-1] == pytest.approx(49.25 * 20 / 0.25, rel=1e-8)  # M l / r = 3940 J
-    # energy_balance_error tiny relative to the work: < 1e-7 relative at rtol 1e-10
+    # energy_balance_error tiny relative to the work: < 1e-7 relative at rtol 1e-10; in fact
+    # round-off of the 3940 J: below 7e-12 J with CVODES, 7e-11 J with IDAS (6.8e-12, 6.8e-11)
     assert tr.energy_balance_error < 1e-7 * W[-1]
+    assert tr.energy_balance_error < {"cvodes": 7e-12, "idas": 7e-11}[method]
     # it is what it says: max |W - (E - E0)| from the reported terms
     E = tr.extra["kinetic"] + tr.extra["potential"]
     assert tr.energy_balance_error == pytest.approx(np.max(np.abs(W - (E - E[0]))), rel=1e-12, abs=1e-12)

@@ -222,7 +222,7 @@ def test_stalled_is_not_terminal_and_v_changes_sign(method):
 @pytest.mark.parametrize("method", METHODS)
 def test_paper_statements_case4(method):
     """M = 40.254 winds the whole rope; M = 40.25 does not: the drum reverses, the rope
-    stalls and runs off (physics.md, Fig. 13-14)."""
+    stalls and runs off (docs/model.md, Fig. 13-14)."""
     wind, fail = run("ex4-40.254", method), run("ex4-40.25", method)
     assert wind.status == "fully_wound" and wind.x[-1] == pytest.approx(20.0, abs=1e-9)
     assert fail.status == "rope_unwound"

@@ -114,7 +114,7 @@ def test_matches_reference(case, method):
     # S is recomputed from the algebraic equation at the output points, so this residual is
     # round-off by construction (the real check of S is the comparison above).  IDAS's own
     # interpolated S is not error-controlled (suppress_algebraic) and is not asserted on.
-    assert tr.max_alg_residual < 1e-8
+    assert tr.max_alg_residual < 1e-12  # docs: about 1e-13 N; measured up to 3.4e-13
     if method == "cvodes":
         assert tr.stats.interpolated_alg_residual == 0.0
 
@@ -143,7 +143,7 @@ def test_idas_agrees_with_cvodes(case):
 @pytest.mark.parametrize("case", CASES, ids=_id)
 def test_outputs_are_the_hand_written_functions_of_the_state(case, method):
     """a, S, S/ms, omega, r, ms, mb at the trajectory's own states: pure algebra, so they
-    must agree to round-off (1e-11 relative) with the formulas of physics.md."""
+    must agree to round-off (1e-11 relative) with the formulas of docs/model.md."""
     name, params = case
     tr = run(name, params, method)
     ref = R.cached(name, params)
