@@ -46,7 +46,7 @@ message) instead of its numbers, and the snapshot goes on.
 must be identical, and a key present in one snapshot only is a difference.  Each difference
 is printed on one line with its key and both values, then ``N compared, M differ``; the
 exit code is 0 if nothing differs, 1 otherwise, and 2 for bad arguments or an unreadable
-snapshot.  A snapshot takes about a minute on two cores.
+snapshot.  A snapshot takes about half a minute on two cores.
 """
 from __future__ import annotations
 
@@ -383,6 +383,9 @@ def write_atomic(path: Path, text: str) -> None:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # as a file opened for writing (mkstemp makes it private)
         with os.fdopen(fd, "w") as fh:
             fh.write(text)
             fh.flush()

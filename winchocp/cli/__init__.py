@@ -89,7 +89,7 @@ def _shown(text: str, width: int = 60) -> str:
 
 def emit_json(obj: Any) -> None:
     """Print one JSON object on stdout."""
-    from ..results.base import jsonable
+    from ..results import jsonable
 
     sys.stdout.write(json.dumps(jsonable(obj), indent=2) + "\n")
     sys.stdout.flush()

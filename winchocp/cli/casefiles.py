@@ -130,11 +130,15 @@ def _check_runs(path: Path, case: str, runs: list, plotted: tuple) -> None:
 def _check_settings(path: Path, data: dict) -> None:
     """The integrator and span of a simulate figure, checked at load (errors name the file)."""
     from .. import checks
-    from ..simulation import METHODS
+    from ..numerics import METHODS, get_method
 
     method = data.get("method", "idas")
-    if not isinstance(method, str) or method.lower() not in METHODS:
-        raise ParameterError(f"{path}: method", f"{method!r} is not a known integrator", " or ".join(METHODS))
+    try:
+        if not isinstance(method, str):  # a case file names its method
+            raise ParameterError("method", f"{method!r} is not a method name", " or ".join(METHODS))
+        get_method(method)
+    except ParameterError as err:
+        raise ParameterError(f"{path}: method", err.message, err.allowed) from None
     if data.get("t_end") is not None:
         try:
             checks.number("t_end", data["t_end"], 0.0, float("inf"), low_open=True, high_open=True)

@@ -5,7 +5,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..results.base import jsonable
+from ..results import jsonable
 from . import out_folder
 
 
