@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "winchocp"
 
 SUBPACKAGES = ("models", "numerics", "simulation", "thresholds", "ocp", "results", "plotting", "cli")
-UTILITIES = ("errors", "checks", "caching", "fileio")
+UTILITIES = ("errors", "checks", "caching", "fileio", "interrupts")
 SOLVERS = ("simulation", "thresholds", "ocp")
 ROOT_LAYER, MAIN_LAYER = "package root", "__main__"
 LAYERS = ("utilities",) + SUBPACKAGES + (ROOT_LAYER, MAIN_LAYER)

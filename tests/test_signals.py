@@ -101,3 +101,54 @@ def test_no_raw_warning_reaches_the_terminal(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0
     assert "Warning" not in proc.stderr and proc.stderr == ""
+
+
+# -- interrupts through the Python API ------------------------------------------------------------
+# Each call runs in a child process that prints "ready" when the work starts; the test sends
+# SIGINT after a delay.  CasADi turns an interrupt inside SUNDIALS or IPOPT into an error (or,
+# for IPOPT, a return status): it must reach the caller as KeyboardInterrupt, never be taken
+# for a numerical failure and retried (which let runs finish with other numbers).
+API_CALLS = {
+    "simulate idas": 'wc.simulate("ex3", {"gr": 0.044}, t_end=3e4)',
+    "simulate cvodes": 'wc.simulate("ex3", {"gr": 0.044}, t_end=3e4, method="cvodes")',
+    "simulate_many serial": 'wc.simulate_many("ex3", [{"gr": g, "M": 60} for g in np.linspace(0.005, 0.06, 2000)], '
+                            't_end=200)',
+    "simulate_many workers": 'wc.simulate_many("ex3", [{"gr": g, "M": 60} for g in np.linspace(0.005, 0.06, 4000)], '
+                             't_end=200, workers=2)',
+    "sweep": 'wc.sweep("ex3", "gr", np.linspace(0.005, 0.06, 2000))',
+    "optimize (inside IPOPT)": 'wc.optimize("ex4", "time", intervals=3000, refine=False)',
+}
+
+
+@pytest.mark.parametrize("call", list(API_CALLS))
+def test_an_interrupt_reaches_the_python_caller(tmp_path, call):
+    script = ("import sys, time\nimport numpy as np\nimport winchocp as wc\n"
+              "print('ready', flush=True)\nt0 = time.monotonic()\n"
+              f"try:\n    {API_CALLS[call]}\n    print('finished', time.monotonic() - t0)\n"
+              "except KeyboardInterrupt:\n    print('interrupted', time.monotonic() - t0)\n")
+    proc = subprocess.Popen([sys.executable, "-c", script], cwd=tmp_path, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    assert proc.stdout.readline().strip() == "ready"
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert out.split()[0] == "interrupted", (out, err)
+    assert "Traceback" not in err
+
+
+CLI_CALLS = {
+    "simulate": ["simulate", "ex3", "--set", "gr=0.044", "--t-end", "3e4", "--json", "--out", "out"],
+    "sweep": ["sweep", "ex3", "--param", "gr", "--from", "0.005", "--to", "0.06", "--num", "3000", "--out", "out"],
+    "optimize": ["optimize", "ex4", "--objective", "time", "--intervals", "3000", "--json", "--out", "out"],
+}
+
+
+@pytest.mark.parametrize("command", list(CLI_CALLS))
+def test_an_interrupted_command_prints_and_publishes_nothing(tmp_path, command):
+    proc = _start(CLI_CALLS[command], tmp_path)
+    time.sleep(2.5)  # imports done, the work under way
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, (out, err)
+    assert out == "" and err.strip().splitlines()[-1] == "winchocp: interrupted"
+    assert not (tmp_path / "out").exists() or list((tmp_path / "out").iterdir()) == []

@@ -20,6 +20,7 @@ from importlib import import_module
 from pathlib import Path
 from typing import Any, Sequence
 
+from .. import interrupts
 from ..errors import ConvergenceError, IntegrationError, ParameterError, WinchError
 
 #: sub-command modules, in the order ``winchocp --help`` lists them
@@ -87,6 +88,24 @@ def _shown(text: str, width: int = 60) -> str:
     return text if len(text) <= width else text[: width - 3] + "..."
 
 
+_PROGRESS_OPEN = [False]  # a progress line on stderr waits for its end
+
+
+def show_progress(text: str, final: bool = False) -> None:
+    """Redraw the progress line on stderr (``final``: and end it)."""
+    sys.stderr.write("\r" + text + ("\n" if final else ""))
+    sys.stderr.flush()
+    _PROGRESS_OPEN[0] = not final
+
+
+def _say(line: str) -> None:
+    """One line on stderr, after the end of an unfinished progress line."""
+    if _PROGRESS_OPEN[0]:
+        sys.stderr.write("\n")
+        _PROGRESS_OPEN[0] = False
+    print(line, file=sys.stderr)
+
+
 def emit_json(obj: Any) -> None:
     """Print one JSON object on stdout."""
     from ..results import jsonable
@@ -122,29 +141,31 @@ class Terminated(BaseException):
     SIGINT), so that the output set of the command is discarded on the way out."""
 
 
-#: the signal that stopped the command, if any: code that catches exceptions on the way
-#: out (a C extension turning the exception into its own error) cannot hide it
-_SIGNALLED: list[int] = []
+# the signals that stop a command are recorded in winchocp.interrupts: code that catches
+# exceptions on the way out (a C extension turning the exception into its own error)
+# cannot hide them
+interrupts.register(Terminated)
 
 
 def _terminate(signum, frame) -> None:
-    _SIGNALLED.append(signum)
+    interrupts.record(signum)
     raise Terminated()
 
 
 def _interrupt(signum, frame) -> None:
-    _SIGNALLED.append(signum)
+    interrupts.record(signum)
     raise KeyboardInterrupt()
 
 
 def _stopped_by_signal() -> int | None:
     """Exit code and message for a command stopped by SIGINT (130) or SIGTERM (143)."""
-    if not _SIGNALLED:
+    signalled = interrupts.pending()
+    if not signalled:
         return None
-    if _SIGNALLED[0] == signal.SIGTERM:
-        print("winchocp: terminated", file=sys.stderr)
+    if signalled[0] == signal.SIGTERM:
+        _say("winchocp: terminated")
         return 143
-    print("winchocp: interrupted", file=sys.stderr)
+    _say("winchocp: interrupted")
     return 130
 
 
@@ -171,7 +192,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if _main_thread():
         handlers = {signal.SIGTERM: signal.signal(signal.SIGTERM, _terminate),
                     signal.SIGINT: signal.signal(signal.SIGINT, _interrupt)}
-    _SIGNALLED.clear()
+    interrupts.clear()
     try:
         with warnings.catch_warnings():  # no raw (numpy) warning reaches the terminal
             warnings.simplefilter("ignore")
@@ -179,6 +200,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         stopped = _stopped_by_signal()
         return code if stopped is None else stopped
     finally:
+        interrupts.clear()
         for signum, previous in handlers.items():
             signal.signal(signum, previous)
 
@@ -200,19 +222,19 @@ def _run(argv: Sequence[str] | None) -> int:
     try:
         return int(args.func(args) or 0)
     except (KeyboardInterrupt, Terminated):
-        if not _SIGNALLED:  # raised by code, not by a signal (KeyboardInterrupt from a test)
-            _SIGNALLED.append(signal.SIGINT)
+        if not interrupts.pending():  # raised by code, not by a signal (a test's KeyboardInterrupt)
+            interrupts.record(signal.SIGINT)
         return 0
     except BrokenPipeError:  # e.g. piped into head: stop quietly
         sys.stdout = open(os.devnull, "w")
         return 0
     except Exception as err:
-        if _SIGNALLED:  # a C extension turned the interrupt into its own error
+        if interrupts.pending():  # a C extension turned the interrupt into its own error
             return 1
         if not isinstance(err, (WinchError, OSError)) and os.environ.get("WINCHOCP_DEBUG"):
             raise
         code, line = _failure(parser, args, err)
-        print(f"winchocp: {line}", file=sys.stderr)
+        _say(f"winchocp: {line}")
         return code
 
 

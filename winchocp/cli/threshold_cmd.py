@@ -4,11 +4,10 @@ from __future__ import annotations
 import csv
 import io
 import math
-import sys
 from pathlib import Path
 
 from ..errors import InfeasibleError, ParameterError
-from . import add_set_argument, emit_json, out_folder, parse_sets
+from . import add_set_argument, emit_json, out_folder, parse_sets, show_progress
 
 
 def register(sub) -> None:
@@ -60,11 +59,8 @@ def run_threshold(args) -> int:
 def _progress(i: int, n: int, row: dict, width: int = 30) -> None:
     done = int(width * i / n)
     (name, value), m = next(iter(row.items())), row.get("threshold", math.nan)
-    sys.stderr.write(f"\r[{'#' * done}{'.' * (width - done)}] {i}/{n}  {name} = {value:.6g}  "
-                     f"M* = {m:.10g} N m ")
-    if i == n:
-        sys.stderr.write("\n")
-    sys.stderr.flush()
+    show_progress(f"[{'#' * done}{'.' * (width - done)}] {i}/{n}  {name} = {value:.6g}  M* = {m:.10g} N m ",
+                  final=i == n)
 
 
 def to_csv(rows: list[dict]) -> str:

@@ -22,6 +22,8 @@ import tempfile
 import threading
 from typing import Iterable
 
+from .. import interrupts
+
 _STAMP = re.compile(r"CasADi - \d{4}-\d\d-\d\d \d\d:\d\d:\d\d")
 _STDERR_SINK = None
 # fd 2 and sys.stderr are one per process: threads take turns redirecting them (CasADi's
@@ -95,12 +97,17 @@ def captured_stderr(drop: Iterable[str] = (), *, replay: bool = False, stdout: b
                 setattr(sys, name, buffer)
             yield
         except RuntimeError as err:
-            text = _summary(_kept(restore(), drop))
+            printed = restore()
+            # an interrupt that CasADi turned into an error (named in it, or in what it
+            # printed: "rhs failed: KeyboardInterrupt") is no numerical failure
+            interrupts.reraise(f"{err} {printed}")
+            text = _summary(_kept(printed, drop))
             if text:
                 raise RuntimeError(f"{err} {source}: {text}") from None
             raise
         else:
             text = restore()
+            interrupts.reraise(text)  # IPOPT returns from an interrupt with a status, and a warning
             if replay:
                 for line in _kept(text, drop).splitlines():
                     if line.strip():

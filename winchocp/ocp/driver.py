@@ -66,7 +66,7 @@ import math
 import time
 from typing import Any, Mapping
 
-from .. import checks
+from .. import checks, interrupts
 from ..errors import ParameterError
 from .arcs import CONTROL_KINDS
 from .output import optimal_result
@@ -82,6 +82,7 @@ __all__ = ["MAX_FIRST_INTERVALS", "optimize"]
 MAX_FIRST_INTERVALS = 25_000
 
 
+@interrupts.surfaced
 def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = None,
              bounds: Mapping[str, Any] | None = None, intervals: int = 100, degree: int = 3, *,
              tol: float | None = None, state_tol: float = STATE_TOL, path_tol: float = PATH_TOL,

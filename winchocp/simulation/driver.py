@@ -16,7 +16,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from .. import checks
+from .. import checks, interrupts
 from ..caching import memoized
 from ..checks import ATOL_MIN, RTOL_MIN
 from ..errors import IntegrationError, ParameterError
@@ -60,6 +60,7 @@ def _torque_schedule(torque) -> tuple[np.ndarray, np.ndarray]:
 
 
 # -- public API -----------------------------------------------------------------------------
+@interrupts.surfaced
 def simulate(case, params: Mapping[str, Any] | None = None, *, method: str | Method = "idas",
              t_end: float | None = None, rtol: float = 1e-10, atol: float = 1e-12,
              torque: tuple[Sequence[float], Sequence[float]] | None = None,
@@ -88,6 +89,7 @@ def simulate(case, params: Mapping[str, Any] | None = None, *, method: str | Met
     return traj
 
 
+@interrupts.surfaced
 def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str | Method = "idas",
                   t_end: float | None = None, rtol: float = 1e-10, atol: float = 1e-12,
                   torque: tuple[Sequence[float], Sequence[float]] | None = None,

@@ -5,12 +5,13 @@ from __future__ import annotations
 import math
 from typing import Any, Callable, Iterable, Mapping
 
-from .. import checks
+from .. import checks, interrupts
 from ..errors import InfeasibleError, IntegrationError, ParameterError, unknown_name
 from ..models import get_model
 from .driver import threshold, threshold_inputs
 
 
+@interrupts.surfaced
 def sweep(case, param: str, values, params: Mapping[str, Any] | None = None, *,
           progress: Callable | None = None, max_torque: float | None = None) -> list[dict]:
     """Thresholds along ``values`` of the physical parameter ``param`` (continuation: each

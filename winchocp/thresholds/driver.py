@@ -41,7 +41,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .. import checks
+from .. import checks, interrupts
 from ..errors import IntegrationError, ParameterError, unknown_name
 from ..models import get_model
 from ..results import ThresholdResult
@@ -85,6 +85,7 @@ def threshold_inputs(model, params: Mapping[str, Any] | None = None,
     return values, opts
 
 
+@interrupts.surfaced
 def threshold(case, params: Mapping[str, Any] | None = None, options: Mapping[str, Any] | None = None,
               *, rtol: float = 1e-11, atol: float = 1e-13, verify: bool = True,
               max_torque: float | None = None, htol: float = 1e-12, grid: int = GRID,
