@@ -580,3 +580,38 @@ def test_threshold_non_convergence_is_one_line_exit_1(capsys, monkeypatch):
     rc, out, err = run(capsys, "threshold", "ex3")
     assert rc == 1 and out == "" and err.strip() == "winchocp: no convergence: threshold: Newton did not converge"
     assert issubclass(ConvergenceError, RuntimeError)
+
+
+# -- exit 1 always says why; choices in any letter case -------------------------------------------
+def test_objective_and_control_in_any_letter_case(capsys):
+    rc = main(["optimize", "ex1", "--objective", "TIME", "--control", "Constant", "--json"])
+    out, err = capsys.readouterr()
+    assert rc == 0 and json.loads(out)["objective"] == "time"
+
+
+@pytest.mark.parametrize("command, module, function, status", [
+    (["optimize", "ex1"], "winchocp.ocp", "optimize", "not_converged"),
+    (["threshold", "ex1"], "winchocp.thresholds", "threshold", "verification_failed"),
+])
+def test_exit_1_says_why_on_stderr(capsys, monkeypatch, command, module, function, status):
+    import dataclasses
+
+    package = importlib.import_module(module)
+    real = getattr(package, function)
+
+    def failing(*args, **kwargs):
+        return dataclasses.replace(real(*args, **kwargs), status=status, message="the reason, in words")
+    monkeypatch.setattr(package, function, failing)
+    rc = main(command)
+    out, err = capsys.readouterr()
+    assert rc == 1
+    assert err.strip() == f"winchocp: {'not optimal (' + status + ')' if function == 'optimize' else 'threshold ' + status}: the reason, in words"
+
+
+def test_a_plot_into_an_unwritable_folder_is_refused_before_the_run(capsys, monkeypatch):
+    monkeypatch.chdir("/proc")
+    monkeypatch.setattr(importlib.import_module("winchocp.simulation"), "simulate",
+                        lambda *a, **k: pytest.fail("the run started"))
+    rc = main(["simulate", "ex1", "--plot"])
+    out, err = capsys.readouterr()
+    assert rc == 2 and err.startswith("winchocp: error: --plot: ") and len(err.splitlines()) == 1

@@ -66,21 +66,42 @@ def parse_sets(items: Sequence[str] | None) -> dict[str, Any]:
     return out
 
 
-def out_folder(text: str) -> Path:
-    """argparse type of ``--out``: a folder, created when missing; an existing file is an error."""
+def writable_folder(text: str) -> Path:
+    """A folder that can take new files (created when missing; an existing file is an error),
+    checked before any work is done; raises ValueError saying why not."""
     path = Path(text)
     try:
         if path.exists() and not path.is_dir():
-            raise argparse.ArgumentTypeError(f"{text} is a file, not a folder (a folder is created if missing)")
+            raise ValueError(f"{text} is a file, not a folder (a folder is created if missing)")
         if path.is_symlink() and not path.exists():
-            raise argparse.ArgumentTypeError(f"{text} is a symbolic link to nothing, not a folder")
-        # the nearest existing folder must take new entries (found out before any work is
-        # done: a probe, since os.access says yes to root even on /proc)
+            raise ValueError(f"{text} is a symbolic link to nothing, not a folder")
+        # the nearest existing folder must take new entries (a probe, since os.access says
+        # yes to root even on /proc)
         base = next(p for p in [path, *path.absolute().parents] if p.exists())
         os.rmdir(tempfile.mkdtemp(prefix=".winchocp-probe-", dir=base))
     except OSError as err:  # a name too long, a folder that cannot be read, a full disk
-        raise argparse.ArgumentTypeError(f"{_shown(text)}: cannot write here ({err.strerror or err})") from None
+        raise ValueError(f"{_shown(text)}: cannot write here ({err.strerror or err})") from None
     return path
+
+
+def out_folder(text: str) -> Path:
+    """argparse type of ``--out``: :func:`writable_folder`."""
+    try:
+        return writable_folder(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
+def figure_folder(out: Path | None) -> Path:
+    """Where ``--plot`` writes without ``--out`` (the current folder), checked before any
+    work; raises ParameterError naming --plot."""
+    if out is not None:
+        return out
+    try:
+        return writable_folder(".")
+    except ValueError as err:
+        raise ParameterError("--plot", f"the figure goes to the current folder, and {err}",
+                             "a writable current folder, or --out DIR") from None
 
 
 def _shown(text: str, width: int = 60) -> str:
@@ -98,7 +119,7 @@ def show_progress(text: str, final: bool = False) -> None:
     _PROGRESS_OPEN[0] = not final
 
 
-def _say(line: str) -> None:
+def say(line: str) -> None:
     """One line on stderr, after the end of an unfinished progress line."""
     if _PROGRESS_OPEN[0]:
         sys.stderr.write("\n")
@@ -163,9 +184,9 @@ def _stopped_by_signal() -> int | None:
     if not signalled:
         return None
     if signalled[0] == signal.SIGTERM:
-        _say("winchocp: terminated")
+        say("winchocp: terminated")
         return 143
-    _say("winchocp: interrupted")
+    say("winchocp: interrupted")
     return 130
 
 
@@ -234,7 +255,7 @@ def _run(argv: Sequence[str] | None) -> int:
         if not isinstance(err, (WinchError, OSError)) and os.environ.get("WINCHOCP_DEBUG"):
             raise
         code, line = _failure(parser, args, err)
-        _say(f"winchocp: {line}")
+        say(f"winchocp: {line}")
         return code
 
 

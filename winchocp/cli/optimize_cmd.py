@@ -4,7 +4,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from . import add_set_argument, emit_json, out_folder, parse_sets
+from . import add_set_argument, emit_json, figure_folder, out_folder, parse_sets, say
 
 
 def register(sub) -> None:
@@ -19,13 +19,13 @@ def register(sub) -> None:
         "taut_margin = 0 N/kg, target = l, from rest at x0; T of effort and peak per case, v_max "
         "and dM_max none ('winchocp cases' lists them).")
     p.add_argument("case", help="ex1, ex2, ex3, ex4 (or an alias)")
-    p.add_argument("--objective", choices=("time", "effort", "peak"), default="time",
-                   help="what to minimise (default time)")
+    p.add_argument("--objective", type=str.lower, choices=("time", "effort", "peak"), default="time",
+                   help="what to minimise (default time; any letter case)")
     add_set_argument(p)
     p.add_argument("--intervals", type=int, default=100,
                    help="collocation intervals of the first, uniform mesh (default 100)")
     p.add_argument("--degree", type=int, default=3, help="Radau IIA degree (default 3)")
-    p.add_argument("--control", choices=("constant", "linear"), default="constant",
+    p.add_argument("--control", type=str.lower, choices=("constant", "linear"), default="constant",
                    help="torque on interior arcs: piecewise constant (default) or continuous "
                    "piecewise linear")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -44,6 +44,8 @@ def run_optimize(args) -> int:
     from ..ocp import optimize
     from ..plotting import plot_optimal
 
+    if args.plot:
+        figure_folder(args.out)
     res = optimize(args.case, args.objective, params=parse_sets(args.sets),
                    intervals=args.intervals, degree=args.degree, control=args.control)
     stem = f"optimal_{res.case}_{res.objective}"
@@ -62,4 +64,7 @@ def run_optimize(args) -> int:
         print(res.summary())
         for path in written:
             print(f"wrote {path}")
-    return 0 if res.status == "optimal" else 1
+    if res.status != "optimal":  # exit 1, and why on stderr
+        say(f"winchocp: not optimal ({res.status}): {' '.join((res.message or 'see the summary').split())}")
+        return 1
+    return 0

@@ -5,7 +5,7 @@ import json
 import sys
 from pathlib import Path
 
-from . import add_set_argument, emit_json, out_folder, parse_sets
+from . import add_set_argument, emit_json, figure_folder, out_folder, parse_sets
 
 
 def register(sub) -> None:
@@ -34,6 +34,8 @@ def run_simulate(args) -> int:
     from ..fileio import output_set, write_atomic
     from ..simulation import simulate
 
+    if args.plot:
+        figure_folder(args.out)
     traj = simulate(args.case, parse_sets(args.sets), method=args.method, t_end=args.t_end,
                     rtol=args.rtol, atol=args.atol)
     report = traj.report()

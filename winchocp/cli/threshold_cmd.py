@@ -4,10 +4,9 @@ from __future__ import annotations
 import csv
 import io
 import math
-from pathlib import Path
 
 from ..errors import InfeasibleError, ParameterError
-from . import add_set_argument, emit_json, out_folder, parse_sets, show_progress
+from . import add_set_argument, emit_json, out_folder, parse_sets, say, show_progress
 
 
 def register(sub) -> None:
@@ -30,7 +29,8 @@ def register(sub) -> None:
     s.add_argument("--num", required=True, type=int, help=f"number of values (1 .. {MAX_SWEEP})")
     add_set_argument(s)
     _add_max_torque(s)
-    s.add_argument("--out", type=out_folder, default=Path("."), help="output folder (default .)")
+    # (a string default goes through out_folder too: checked before any work)
+    s.add_argument("--out", type=out_folder, default=".", help="output folder (default .)")
     s.set_defaults(func=run_sweep)
 
 
@@ -53,7 +53,10 @@ def run_threshold(args) -> int:
         emit_json(res.report())
     else:
         print(res.summary())
-    return 0 if res.status == "verified" else 1
+    if res.status != "verified":  # exit 1, and why on stderr
+        say(f"winchocp: threshold {res.status}: {' '.join(res.message.split())}")
+        return 1
+    return 0
 
 
 def _progress(i: int, n: int, row: dict, width: int = 30) -> None:
