@@ -615,3 +615,36 @@ def test_a_plot_into_an_unwritable_folder_is_refused_before_the_run(capsys, monk
     rc = main(["simulate", "ex1", "--plot"])
     out, err = capsys.readouterr()
     assert rc == 2 and err.startswith("winchocp: error: --plot: ") and len(err.splitlines()) == 1
+
+
+def test_out_below_a_file_is_one_line_exit_2(capsys, tmp_path):
+    (tmp_path / "notes.txt").write_text("x")
+    with pytest.raises(SystemExit) as exc:
+        main(["simulate", "ex1", "--out", str(tmp_path / "notes.txt" / "run")])
+    out, err = capsys.readouterr()
+    assert exc.value.code == 2 and len(err.splitlines()) == 1 and "cannot write here" in err
+
+
+def test_a_full_disk_names_the_file(capsys, tmp_path, monkeypatch):
+    import errno
+
+    class Full:
+        def __init__(self, fh):
+            self.fh = fh
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.fh.close()
+
+        def write(self, data):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    real_fdopen = fileio.os.fdopen
+    monkeypatch.setattr(fileio.os, "fdopen", lambda fd, mode: Full(real_fdopen(fd, mode)))
+    rc = main(["simulate", "ex1", "--out", str(tmp_path / "run")])
+    out, err = capsys.readouterr()
+    assert rc == 2
+    assert err.strip() == f"winchocp: error: {tmp_path / 'run' / 'ex1_trajectory.csv'}: cannot write: No space left on device"
+    assert not (tmp_path / "run").exists() or list((tmp_path / "run").iterdir()) == []

@@ -111,7 +111,7 @@ def test_no_raw_warning_reaches_the_terminal(tmp_path):
 API_CALLS = {
     "simulate idas": 'wc.simulate("ex3", {"gr": 0.044}, t_end=3e4)',
     "simulate cvodes": 'wc.simulate("ex3", {"gr": 0.044}, t_end=3e4, method="cvodes")',
-    "simulate_many serial": 'wc.simulate_many("ex3", [{"gr": g, "M": 60} for g in np.linspace(0.005, 0.06, 2000)], '
+    "simulate_many serial": 'wc.simulate_many("ex3", [{"gr": g, "M": 60} for g in np.linspace(0.005, 0.06, 2000)], workers=1, '
                             't_end=200)',
     "simulate_many workers": 'wc.simulate_many("ex3", [{"gr": g, "M": 60} for g in np.linspace(0.005, 0.06, 4000)], '
                              't_end=200, workers=2)',
