@@ -18,8 +18,9 @@ from typing import Callable
 
 #: exceptions a signal handler may raise, recognised by name in CasADi's error text
 _KINDS: dict[str, type[BaseException]] = {"KeyboardInterrupt": KeyboardInterrupt}
-#: signals a handler has recorded (the command line's handlers record theirs)
-_SIGNALLED: list[int] = []
+#: (signal, the exception its handler raises) as recorded by handlers (the command line's
+#: and :func:`surfaced`'s)
+_SIGNALLED: list[tuple[int, type[BaseException]]] = []
 
 
 def register(kind: type[BaseException]) -> None:
@@ -27,14 +28,15 @@ def register(kind: type[BaseException]) -> None:
     _KINDS[kind.__name__] = kind
 
 
-def record(signum: int) -> None:
-    """Note that signal ``signum`` arrived (called by a signal handler)."""
-    _SIGNALLED.append(signum)
+def record(signum: int, kind: type[BaseException] = KeyboardInterrupt) -> None:
+    """Note that signal ``signum`` arrived and that its handler raises ``kind`` (called by a
+    signal handler)."""
+    _SIGNALLED.append((signum, kind))
 
 
 def pending() -> list[int]:
     """The signals recorded since :func:`clear`."""
-    return list(_SIGNALLED)
+    return [signum for signum, _ in _SIGNALLED]
 
 
 def clear() -> None:
@@ -48,8 +50,8 @@ def interrupt_in(err: "BaseException | str") -> BaseException | None:
     for name, kind in _KINDS.items():
         if name in text:
             return kind()
-    if _SIGNALLED:
-        return KeyboardInterrupt() if _SIGNALLED[0] == signal.SIGINT else _KINDS.get("Terminated", KeyboardInterrupt)()
+    if _SIGNALLED:  # recorded, though the error does not say so (a C extension cleared it)
+        return _SIGNALLED[0][1]()
     return None
 
 

@@ -169,7 +169,7 @@ interrupts.register(Terminated)
 
 
 def _terminate(signum, frame) -> None:
-    interrupts.record(signum)
+    interrupts.record(signum, Terminated)
     raise Terminated()
 
 
