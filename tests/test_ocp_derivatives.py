@@ -69,10 +69,10 @@ def _exact_lagrange(tau):
 def test_radau_matrices(degree):
     """Nodes: 0 and the roots of P_d(2s - 1) - P_(d-1)(2s - 1) (Legendre polynomials), the
     last one 1; C and B as the Lagrange polynomials of those nodes give them (to the
-    round-off of either construction, which grows with the degree).  B integrates the
-    polynomials of the d + 1 nodes, 0 included: from d = 2 on it is the Radau quadrature
-    (the weights sum to 1; exact to degree 2 d - 2 >= d, so the polynomial of node 0
-    integrates to 0); at d = 1 it is 1/2."""
+    round-off of either construction, which grows with the degree).  B is the Radau IIA
+    quadrature rule on the d collocation points: the integrals of their own Lagrange
+    polynomials, which sum to 1 (at d = 1 the implicit Euler weight 1; from d = 2 on the
+    same as integrating the basis of the d + 1 nodes, whose node 0 then weighs 0)."""
     tau, C, B = radau(degree)
     shifted = np.polynomial.legendre.Legendre.basis(degree) - np.polynomial.legendre.Legendre.basis(degree - 1)
     roots = np.sort((np.real(shifted.roots()) + 1) / 2)
@@ -81,4 +81,23 @@ def test_radau_matrices(degree):
     C_ref, B_ref = _exact_lagrange(tau)
     tol = 1e-13 if degree <= 6 else 1e-11
     assert C.shape == (degree + 1, degree) and np.abs(C - C_ref).max() <= tol * np.abs(C_ref).max()
-    assert np.abs(B - B_ref).max() <= tol and abs(B.sum() - (1.0 if degree > 1 else 0.5)) <= tol
+    rule = _quadrature_weights(tau[1:])
+    assert np.abs(B - rule).max() <= tol and abs(B.sum() - 1.0) <= tol
+    assert degree == 1 or np.abs(B_ref - rule).max() <= tol  # node 0 weighs 0 from d = 2 on
+
+
+def _quadrature_weights(points: np.ndarray) -> np.ndarray:
+    """Integrals over [0, 1] of the Lagrange polynomials of ``points`` (exact rational
+    arithmetic on the floating-point nodes)."""
+    from fractions import Fraction
+
+    nodes = [Fraction(p) for p in points]
+    out = []
+    for i, pi in enumerate(nodes):
+        coeff = [Fraction(1)]  # ascending powers
+        for k, pk in enumerate(nodes):
+            if k != i:
+                coeff = [b - pk * a for a, b in zip(coeff + [Fraction(0)], [Fraction(0)] + coeff)]
+                coeff = [c / (pi - pk) for c in coeff]
+        out.append(float(sum(c / (q + 1) for q, c in enumerate(coeff))))
+    return np.array(out)

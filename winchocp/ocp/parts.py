@@ -47,14 +47,21 @@ def radau(degree: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     ``collocation_coeff``.
 
     ``C[i, j]`` is the derivative at the collocation point ``tau[j + 1]`` of the Lagrange
-    polynomial of node ``tau[i]``; ``B[j]`` integrates the polynomial of ``tau[j + 1]`` over
-    [0, 1].  (The continuity coefficients ``collocation_coeff`` also returns are the values
+    polynomial of node ``tau[i]``; ``B`` are the weights of the Radau IIA quadrature rule on
+    the collocation points over [0, 1].  (The continuity coefficients ``collocation_coeff`` also returns are the values
     at 1, the unit vector of the last node, since the last Radau point is 1.)
     """
     points = ca.collocation_points(degree, "radau")
     C, _D, B = ca.collocation_coeff(points)
     tau = np.array([0.0] + list(points))
-    return tau, np.array(ca.DM(C)), np.array(ca.DM(B)).ravel()
+    B = np.array(ca.DM(B)).ravel()
+    if degree == 1:
+        # B integrates the basis on 0 and the collocation points; from degree 2 on, node 0
+        # has weight 0 in it, so B is the Radau IIA rule on the collocation points alone.  At
+        # degree 1 node 0 weighs 1/2, and the rule on the one point s = 1 (implicit Euler)
+        # has weight 1: the quadrature of a boundary arc's M^2 needs the rule.
+        B = np.array([1.0])
+    return tau, np.array(ca.DM(C)), B
 
 
 def lagrange_matrix(tau: np.ndarray, s: np.ndarray) -> np.ndarray:
