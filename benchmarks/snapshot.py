@@ -50,6 +50,8 @@ snapshot.  A snapshot takes about half a minute on two cores.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import argparse
 import hashlib
 import json
@@ -98,7 +100,7 @@ class Snapshot:
 
     def tree(self, prefix: str, value) -> None:
         """Record a nested value: mappings by key, sequences by index (with ``len``)."""
-        if isinstance(value, dict):
+        if isinstance(value, Mapping):  # a dict, or a result's read-only mapping
             for k, v in value.items():
                 if str(k) not in TIMINGS:
                     self.tree(f"{prefix}/{k}", v)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
+from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 import numpy as np
@@ -138,12 +139,15 @@ class Model:
 
     # -- parameter handling ---------------------------------------------------------------
     @cached_property
-    def parameter_map(self) -> dict[str, Parameter]:
-        return {p.name: p for p in self.parameters}
+    def parameter_map(self) -> Mapping[str, Parameter]:
+        """The declared parameters by name, read-only (a view of a dict of its own; not
+        pickled with the model, built again on first use)."""
+        return MappingProxyType({p.name: p for p in self.parameters})
 
     @cached_property
-    def option_map(self) -> dict[str, Option]:
-        return {o.name: o for o in self.options}
+    def option_map(self) -> Mapping[str, Option]:
+        """The declared options by name, read-only (as :attr:`parameter_map`)."""
+        return MappingProxyType({o.name: o for o in self.options})
 
     @cached_property
     def physical(self) -> tuple[str, ...]:

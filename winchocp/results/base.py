@@ -1,14 +1,18 @@
 """What every result shares: :class:`Result` (``success``, ``status``, ``message``,
-``to_dict()``, ``to_json()``, a short ``repr``), :class:`Record` (frozen dataclasses with
-read-only arrays), and their serialisation (:func:`jsonable`)."""
+``to_dict()``, ``to_json()``, a short ``repr``), :class:`Record` (frozen dataclasses whose
+arrays and mappings cannot be changed either: :mod:`winchocp.results.frozen`), and their
+serialisation (:func:`jsonable`)."""
 from __future__ import annotations
 
 import dataclasses
 import json
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+
+from .frozen import freeze
 
 
 def jsonable(value: Any) -> Any:
@@ -17,7 +21,7 @@ def jsonable(value: Any) -> Any:
         if hasattr(value, "to_dict"):
             return value.to_dict()
         return {f.name: jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
-    if isinstance(value, dict):
+    if isinstance(value, Mapping):  # dicts and the ReadOnlyDicts of the results
         return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [jsonable(v) for v in value]
@@ -33,33 +37,33 @@ def jsonable(value: Any) -> Any:
     return value
 
 
-def freeze_arrays(result: Any) -> None:
-    """Make the numpy arrays of a result dataclass read-only, those inside its dict and tuple
-    fields too: frozen means the numbers as well, not only the attributes (a writable
-    ``res.M`` would let ``res.M[:] = 0`` change what ``torque_schedule()`` returns).  In
-    place: an array handed to ``dataclasses.replace`` becomes read-only itself."""
-    def walk(value: Any) -> None:
-        if isinstance(value, np.ndarray):
-            value.flags.writeable = False
-        elif isinstance(value, dict):
-            for v in value.values():
-                walk(v)
-        elif isinstance(value, (list, tuple)):
-            for v in value:
-                walk(v)
-    for f in dataclasses.fields(result):
-        walk(getattr(result, f.name))
+#: the field names of each Record class, read once
+_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
 
 
 class Record:
-    """A frozen dataclass whose arrays are read-only, with ``to_dict`` / ``to_json``."""
+    """A frozen dataclass with ``to_dict`` / ``to_json`` whose values cannot be changed
+    either: frozen means the numbers as well, not only the attributes (a writable ``res.M``
+    would let ``res.M[:] = 0`` change what ``torque_schedule()`` returns, a writable
+    ``tr.params`` the report).  On construction every field goes through
+    :func:`~winchocp.results.frozen.freeze`: arrays are copied once into memory numpy will
+    not write (an array that is already so, e.g. a slice of a frozen buffer, is kept),
+    mappings become :class:`~winchocp.results.frozen.ReadOnlyDict`, lists tuples, through
+    nested mappings, lists and tuples.  The arrays given are not changed."""
 
     def __post_init__(self) -> None:
-        freeze_arrays(self)
+        names = _FIELD_NAMES.get(type(self))
+        if names is None:
+            names = _FIELD_NAMES[type(self)] = tuple(f.name for f in dataclasses.fields(self))
+        for name in names:
+            value = getattr(self, name)
+            frozen = freeze(value)
+            if frozen is not value:
+                object.__setattr__(self, name, frozen)
 
-    def __setstate__(self, state: dict) -> None:  # pickle, copy.deepcopy: read-only again
+    def __setstate__(self, state: dict) -> None:  # pickle, copy.deepcopy: frozen again
         self.__dict__.update(state)
-        freeze_arrays(self)
+        self.__post_init__()
 
     def to_dict(self) -> dict:
         """Every field as a JSON value (arrays as lists, non-finite numbers as None)."""

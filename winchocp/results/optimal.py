@@ -1,12 +1,14 @@
 """The result of an optimal-control solve: :class:`OptimalResult`."""
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from .base import Result, counted, jsonable
+from .base import Record, Result, counted, jsonable
+from .frozen import ReadOnlyDict
 
 #: The keys of :meth:`OptimalResult.to_dict` (the CLI's JSON), in order.
 JSON_FIELDS = ("case", "objective", "status", "T", "objective_value", "iterations", "solve_s",
@@ -19,7 +21,7 @@ JSON_FIELDS = ("case", "objective", "status", "T", "objective_value", "iteration
 
 
 @dataclass(frozen=True)
-class Verification:
+class Verification(Record):
     """IDAS re-simulation of the optimal control: ``x_error`` = ``|x(T) - target|`` (m),
     ``v_error`` = ``|v(T)|`` (m/s), ``max_path_violation`` (N/kg or N m, see OptimalResult);
     NaN with the reason in ``message`` where the re-simulation failed (or was not asked for)."""
@@ -38,7 +40,7 @@ class Verification:
 
 
 @dataclass(frozen=True)
-class MeshInfo:
+class MeshInfo(Record):
     """The final mesh: total ``intervals``, collocation ``degree``, number of ``refinements``;
     ``first_intervals``: the first, uniform mesh (the ``intervals`` argument; case 2 gives
     each of its two phases at least 5)."""
@@ -88,7 +90,9 @@ class OptimalResult(Result):
     re-simulation of the optimal control from the initial state: ``x_error``
     = ``|x(T) - target|`` (m), ``v_error`` = ``|v(T)|`` (m/s), ``max_path_violation`` (largest
     violation of S/ms >= taut_margin in N/kg, ``|M| <= Mmax`` in N m and, if set, ``|v| <= v_max``
-    in m/s, on a fine grid).
+    in m/s, on a fine grid).  The arrays cannot be written; ``params``, ``options``,
+    ``tolerances`` and the entries of ``history`` (with what they nest) are read-only
+    mappings (:class:`~winchocp.results.ReadOnlyDict`), their lists tuples.
     """
 
     case: str
@@ -101,8 +105,8 @@ class OptimalResult(Result):
     switching_times: tuple
     mesh: MeshInfo
     verification: Verification
-    params: dict
-    options: dict
+    params: Mapping[str, float]
+    options: Mapping[str, Any]
     t: np.ndarray
     x: np.ndarray
     v: np.ndarray
@@ -116,8 +120,8 @@ class OptimalResult(Result):
     mode_switch_times: tuple = ()
     ipopt_s: float = 0.0
     converged: bool = True
-    tolerances: dict = field(default_factory=dict)
-    history: tuple = ()
+    tolerances: Mapping[str, float] = field(default_factory=ReadOnlyDict)
+    history: tuple[Mapping[str, Any], ...] = ()
     message: str = ""
     _sampler: Any = field(default=None, repr=False, compare=False)
 

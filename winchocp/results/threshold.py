@@ -2,12 +2,14 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from .base import Result, counted, jsonable
+from .frozen import ReadOnlyDict
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -24,20 +26,21 @@ class ThresholdResult(Result):
     horizon ``horizon``).  ``verified`` holds the status of the
     simulations at M*(1 - 1e-6) (``below``, must not be ``fully_wound``) and M*(1 + 1e-6)
     (``above``, must be ``fully_wound``).  ``status`` is ``verified``, ``unverified`` (no
-    verification requested) or ``verification_failed``.
+    verification requested) or ``verification_failed``.  The mappings are read-only
+    (:class:`~winchocp.results.ReadOnlyDict`), ``history`` cannot be written.
     """
 
     case: str
-    params: dict
-    options: dict
+    params: Mapping[str, float]
+    options: Mapping[str, Any]
     threshold: float
-    sensitivities: dict
+    sensitivities: Mapping[str, float]
     method: str
     characterisation: str
     iterations: int
     integrations: int
-    touching: dict
-    verified: dict
+    touching: Mapping[str, float | None]
+    verified: Mapping[str, str | None]
     status: str
     message: str
     static_torque: float  #: ms(x0) g r(x0), the torque that just starts the motion (N m)
@@ -46,7 +49,7 @@ class ThresholdResult(Result):
     #: estimated absolute error of M* (N m): last Newton step (+ the horizon error in the time domain)
     error_estimate: float
     #: dx*/dp of the touching point (x-domain only; used by continuation)
-    touching_sensitivities: dict = field(default_factory=dict)
+    touching_sensitivities: Mapping[str, float] = field(default_factory=ReadOnlyDict)
     history: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: Newton iterates of M
     horizon: float | None = None  #: late time T of the time-domain characterisation (s)
     elapsed: float = math.nan  #: wall time of the threshold and sensitivities (s)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import io
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -9,6 +10,7 @@ import numpy as np
 
 from ..errors import ParameterError, unknown_name
 from .base import Record, Result, counted, jsonable
+from .frozen import ReadOnlyDict, frozen_array
 
 #: The per-point arrays of a :class:`Trajectory` (its other outputs are in ``extra``)
 ARRAY_FIELDS = ("t", "x", "v", "S", "omega", "r", "ms", "mb", "a", "taut", "mode")
@@ -54,7 +56,10 @@ class Trajectory(Result):
     ``mb`` (kg), acceleration ``a`` (m/s^2), tension per hanging mass ``taut`` (N/kg) and
     the model ``mode`` index.  ``extra`` holds the case's other outputs (``power``, energy
     terms, ``work`` of the torque, ...).  ``status`` is the name of the terminal event,
-    ``t_end``, or ``failed``.
+    ``t_end``, or ``failed``.  The arrays cannot be written (not even after
+    ``flags.writeable = True``, which numpy refuses); ``params``, ``options`` and ``extra``
+    are read-only mappings (:class:`~winchocp.results.ReadOnlyDict`; ``dict(tr.params)`` to
+    change and pass on).
 
     Each event point is on the grid once; it closes the stretch before the event, so at a
     mode switch (case 2) or a torque step it holds the values of the mode and torque before
@@ -63,8 +68,8 @@ class Trajectory(Result):
 
     case: str
     method: str
-    params: dict
-    options: dict
+    params: Mapping[str, Any]
+    options: Mapping[str, Any]
     t: np.ndarray
     x: np.ndarray
     v: np.ndarray
@@ -84,7 +89,7 @@ class Trajectory(Result):
     stats: SolverStats
     rtol: float
     atol: float
-    extra: dict = field(default_factory=dict)
+    extra: Mapping[str, np.ndarray] = field(default_factory=ReadOnlyDict)
 
     @property
     def success(self) -> bool:
@@ -259,8 +264,12 @@ def pack_trajectories(trajectories: list[Trajectory]) -> tuple:
 
 
 def unpack_trajectories(packed: tuple) -> list[Trajectory]:
-    """The inverse of :func:`pack_trajectories` (arrays are views of the shared buffers)."""
+    """The inverse of :func:`pack_trajectories`: each concatenated array is frozen once
+    (:func:`~winchocp.results.frozen.frozen_array`: one copy), and the arrays of the runs
+    are views of it."""
     sizes, arrays, extra, meta = packed
+    arrays = {k: frozen_array(v) for k, v in arrays.items()}
+    extra = {k: frozen_array(v) for k, v in extra.items()}
     out, start = [], 0
     for size, (case, method, params, options, events, status, message, alg, energy, stats,
                rtol, atol, names) in zip(sizes, meta):
