@@ -94,13 +94,16 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     ``case``: a registered model's name or alias.  ``objective``: ``time`` (min T),
     ``effort`` (min of the integral of M^2 over a fixed ``T``) or ``peak`` (min max ``|M|`` over
     a fixed ``T``).  ``params``: model parameters and options (paper data by default) and
-    the problem's parameters ``Mmax`` (N m, default 80), ``T`` (s, default the model's
-    :attr:`~winchocp.models.Model.ocp_T`, or twice the minimum hoisting time where it
-    declares none), ``target`` (m, default l), ``taut_margin`` (N/kg, default 0), ``v_max``
-    (m/s) and ``dM_max`` (N m/s; both unbounded by default); the latter may also be given in
-    ``bounds``.  ``objective`` and ``control`` are not case-sensitive.  ``intervals`` (2 ..
+    the problem's parameters ``Mmax`` (N m, default 80; at most the torque that accelerates
+    the rope by :data:`~winchocp.ocp.problem.MAX_ACCELERATION` = 20 g at the start), ``T``
+    (s, default the model's :attr:`~winchocp.models.Model.ocp_T`, or twice the minimum
+    hoisting time where it declares none), ``target`` (m, default l), ``taut_margin``
+    (N/kg, default 0), ``v_max`` (m/s) and ``dM_max`` (N m/s; both unbounded by default);
+    the latter may also be given in ``bounds``.  ``objective`` and ``control`` are not
+    case-sensitive.  ``intervals`` (2 ..
     :data:`MAX_FIRST_INTERVALS` = 25,000), ``degree`` (1 .. 9): the first, uniform Radau IIA
-    mesh (``max_intervals`` bounds the refined meshes only).
+    mesh (``max_intervals``, 2 .. :data:`MAX_FIRST_INTERVALS`, bounds the refined meshes only;
+    at 25,000 a refinement takes 35-50 s and 1.0-1.2 GB).
 
     ``control``: the torque on interior arcs, ``constant`` (piecewise constant per
     interval, the default) or ``linear`` (continuous piecewise linear); bang arcs carry the
@@ -164,7 +167,8 @@ def _checked_settings(max_refinements, max_intervals, intervals, degree, tol, st
     """:func:`optimize`'s solver settings checked, in this order, and ``control`` and
     ``objective`` lower-cased (the objective is checked with the problem)."""
     max_refinements = checks.integer("max_refinements", max_refinements, 0)
-    max_intervals = checks.integer("max_intervals", max_intervals, 2)
+    # the predictive refinement of effort jumps to max_intervals at once when tol is tiny
+    max_intervals = checks.integer("max_intervals", max_intervals, 2, MAX_FIRST_INTERVALS)
     # 10**6 intervals run the machine out of memory
     intervals = checks.integer("intervals", intervals, 2, MAX_FIRST_INTERVALS)
     degree = checks.integer("degree", degree, 1, 9)

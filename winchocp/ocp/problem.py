@@ -3,7 +3,9 @@
 :func:`build_problem` turns ``optimize``'s arguments into a checked :class:`Problem` (the model,
 its DAE functions, the parameter values, bounds and targets) and explains infeasible
 requests before any NLP is built: a torque bound at or below the holding torque, a target
-outside [0, l], an initial speed above ``v_max``.
+outside [0, l], an initial speed above ``v_max``.  A torque bound that would accelerate the
+rope by more than :data:`MAX_ACCELERATION` g at the start is refused
+(:func:`_check_torque_scale`).
 """
 from __future__ import annotations
 
@@ -60,6 +62,10 @@ def _number(name: str, low: float = -math.inf, low_open: bool = True, allowed: s
 
 #: the longest phase (s) the transcription allows (a bound of its duration variables)
 MAX_DURATION = 1e4
+
+#: largest acceleration, in units of the model's g, that a torque of Mmax may give the rope at
+#: the start (x0, t = 0) on top of gravity's: Mmax <= MAX_ACCELERATION g / (da/dM)
+MAX_ACCELERATION = 20.0
 
 #: name -> (unit, default, description, checker)
 OCP_PARAMETERS = {
@@ -184,6 +190,39 @@ def _holding_torque(model, dae, values, mode: int, x: float) -> float:
         raise InfeasibleError("Mmax", "the torque that holds the rope cannot be resolved in double "
                               "precision for these parameter values")
     return hold
+
+
+def _check_torque_scale(model, dae, values, mode: int, Mmax: float, M_hold: float) -> None:
+    """Refuse a torque bound that accelerates the rope at the start (x0, v0, t = 0) by more
+    than :data:`MAX_ACCELERATION` times the model's g (Mmax da/dM, m/s^2; da/dM does not
+    depend on the torque).
+
+    The time-optimal hoist is full torque, then the arc where the rope coasts up with S = 0
+    (decelerating at g), so the full-torque arc lasts about g / (Mmax da/dM) of the coast.
+    Towards 100 g it shrinks to one interval of the default first mesh (100 intervals): the
+    arc structure is misread and the fallback refines a chattering torque whose
+    re-simulation fails slowly (case 1: 79 g solves in 2 s, 119 g does not finish in 90 s;
+    Mmax = 1e4 N m, 163 g, took 227 s to end unverified; with g = 0.1 m/s^2 the default 80
+    N m are 128 g and do not finish in 200 s), and IPOPT needs hundreds of iterations from
+    ~50 g (case 3: 272 at 56 g, 623 at 85 g).  At 20 g every case (x0 = 0, 10 and 19.9 m)
+    solves ``time`` in 1-5 s with status optimal, and the minimum time of cases 1, 3 and 4
+    is within 3 % of that at a 6 times larger bound: more torque only sharpens a kick that
+    no winch gives a hanging rope, where the rigid rope of the model has lost its meaning.
+    The scale is the acceleration, not a multiple of the holding torque: near x = l the
+    holding torque vanishes while the drum still has to be accelerated (case 1 at x0 = 19.9
+    m and the default 80 N m, 326 times its holding torque but 1.3 g, solves in 4 s).
+    """
+    x0, v0, g = values["x0"], values["v0"], values["g"]
+    _, dadM = _torque_response(model, dae, values, mode, 0.0, x0, v0)
+    limit = MAX_ACCELERATION * g / dadM
+    scale = 10.0 ** (5 - math.floor(math.log10(limit)))
+    limit = math.floor(limit * scale) / scale   # rounded down to the 6 digits the message shows
+    if Mmax > limit:
+        raise ParameterError("Mmax", f"{Mmax:g} N m accelerates the rope at x0 = {x0:g} m by {Mmax * dadM:.4g} "
+                             f"m/s^2 = {Mmax * dadM / g:.3g} g (g = {g:g} m/s^2), more than {MAX_ACCELERATION:g} g: "
+                             "the hoist degenerates to a kick that the model and the first mesh do not resolve",
+                             f"Mmax <= {limit:.6g} N m (an acceleration of {MAX_ACCELERATION:g} g at x0; the "
+                             f"torque that holds the rope there is {M_hold:.6g} N m)")
 
 
 def _check_reachable(model, values, options, Mmax: float, target: float) -> None:
@@ -363,6 +402,7 @@ def build_problem(case, objective: str, params, bounds) -> Problem:
     _check_start(values, margin, v_max)
     mode0 = dae.initial_mode(values, x0, v0, lambda: target - x0)
     M_hold = _holding_torque(model, dae, values, mode0, x0)
+    _check_torque_scale(model, dae, values, mode0, Mmax, M_hold)
     _check_holding(model, dae, values, Mmax, target, M_hold)
     if (x0 == 0.0 and v0 < 0.0) or (x0 == l and v0 > 0.0):
         raise InfeasibleError("v0", f"v0 = {v0:g} m/s at x0 = {x0:g} m leaves the rope's range at "

@@ -22,7 +22,7 @@ from ..checks import ATOL_MIN, RTOL_MIN
 from ..errors import IntegrationError, ParameterError
 from ..models import DAE, get_model
 from ..numerics import Method, buffered, get_method
-from ..results import EventRecord, Trajectory, pack_trajectories, unpack_trajectories
+from ..results import EventRecord, RunSummary, Trajectory, pack_trajectories, unpack_trajectories
 from .events import crossings
 from .integrators import integrator, pointwise, run_batch
 from .parallel import parallel_map, worker_count
@@ -31,7 +31,33 @@ from .stretch_events import Stretch, _drop_grazes, _locate, _restart_side, _stop
 
 #: most output intervals per span accepted (each costs ~100 bytes per array and run)
 MAX_POINTS = 1_000_000
+# The work budget of one run, checked after every stretch: a run past one of these ends with
+# status "failed" (the budget and its value in the message).  Stretches double, so a steady
+# run ends with up to twice the budget.  A paper run takes at most ~750 SUNDIALS steps, 3
+# events and 530 points; a threshold's verification runs, ~660 steps over up to 5e4 s.
+#: SUNDIALS steps of a run (counted where a stretch is integrated alone): 5-10 s of CPU
+#: (case 3 with gr = 0.044 N m, an undamped oscillation about a stall that never ends, ends
+#: at t = 2e4 s with IDAS after 6.0e5 steps, 7 s; at 8.2e4 s with CVODES, 7.1e5 steps, 10 s)
+MAX_STEPS = 500_000
+#: events recorded by a run (each located by Newton): the same oscillation at rtol 1e-5 and
+#: n_points 20,000 passes it by t = 1.6e5 s in 6-13 s and 250 MB
+MAX_EVENTS = 10_000
+#: output points a run keeps: two first stretches at n_points = MAX_POINTS (1.4 GB at the
+#: peak, 120 bytes a point kept); a request whose output grid alone (its doubling stretches
+#: and torque steps) exceeds it is refused up front
+MAX_RUN_POINTS = 2 * MAX_POINTS + 1
+#: a run of a batch that has lasted this many first stretches leaves the lockstep and goes
+#: on alone, where SUNDIALS' steps are counted (they are not read from a mapped call)
+_LOCKSTEP_SPANS = 64
 _MIN_SCAN = 200  # events are found on the output grid: never coarser than a stretch / 200
+#: what :func:`simulate_many` returns per run (``keep``)
+KEEP = ("trajectory", "summary")
+#: runs per chunk of a ``keep="summary"`` batch: each chunk is simulated in lockstep and reduced
+#: to its summaries before the next starts.  While it advances a chunk holds ~250 KB a run
+#: (case 1, n_points 400); 100 runs amortise the fixed cost of a stretch as well as 1,000 do
+#: (case 1: 2.74 M instructions a run in chunks of 100, 2.79 M in 250, 3.13 M in one chunk
+#: of 1,000, against 3.32 M for the Trajectories of one batch of 1,000)
+CHUNK_RUNS = 100
 #: stretches per span, the span being the case's default t_end (or t_end if shorter): a long
 #: t_end does not coarsen the grid of a short run; later stretches double with the run's
 #: length (see Run.span).  Past a terminal event the integrator runs to the end of its
@@ -79,7 +105,10 @@ def simulate(case, params: Mapping[str, Any] | None = None, *, method: str | Met
     200 (events are detected on this grid; the points of a terminal event and of mode
     switches are added, recorded events are in ``events``).  An integrator failure raises
     :class:`~winchocp.errors.IntegrationError` carrying the partial trajectory
-    (``raise_on_failure=False`` returns it with status ``failed``).
+    (``raise_on_failure=False`` returns it with status ``failed``), as does a run that spends
+    its work budget (:data:`MAX_STEPS` SUNDIALS steps, :data:`MAX_EVENTS` events,
+    :data:`MAX_RUN_POINTS` output points; a request whose output grid alone exceeds the
+    latter is refused).
     """
     raise_on_failure = checks.flag("raise_on_failure", raise_on_failure)
     traj = simulate_many(case, [{} if params is None else params], method=method, t_end=t_end, rtol=rtol,
@@ -93,7 +122,8 @@ def simulate(case, params: Mapping[str, Any] | None = None, *, method: str | Met
 def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str | Method = "idas",
                   t_end: float | None = None, rtol: float = 1e-10, atol: float = 1e-12,
                   torque: tuple[Sequence[float], Sequence[float]] | None = None,
-                  n_points: int = 400, workers: int | Callable = 1) -> list[Trajectory]:
+                  n_points: int = 400, workers: int | Callable = 1, keep: str = "trajectory",
+                  progress: Callable[[int, int], Any] | None = None) -> list[Trajectory] | list[RunSummary]:
     """Simulate many parameter sets of one case at once; failures are returned as data.
 
     ``param_sets``: a sequence of ``params`` mappings (a bad entry is named by its index);
@@ -105,6 +135,17 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
     ``workers(function, chunks)``.  Returns one :class:`Trajectory` per entry of
     ``param_sets``, in order; the trajectories do not depend on ``workers``, the solver
     statistics of a batch with failures may (a failed mapped call is redone run by run).
+
+    ``keep="summary"`` (any letter case) returns a :class:`~winchocp.results.RunSummary`
+    per run instead: the fields of its trajectory without the arrays (under 2 KB a run).
+    The runs are then simulated in chunks of :data:`CHUNK_RUNS`, each reduced to its
+    summaries before the next starts (on worker processes too, which send back summaries),
+    so that memory does not grow with the batch.  A run's summary equals its trajectory's
+    fields, except that in a batch of more than one chunk the work counters of ``stats``
+    may differ, as they may with ``workers`` (steps are counted where a stretch is
+    integrated alone, and a failed mapped call is counted and redone run by run).
+    ``progress(done, total)`` (runs) is called after each chunk, or after the whole batch
+    (after each worker's share) with ``keep="trajectory"``.
     """
     model = get_model(case)
     method = get_method(method)
@@ -120,15 +161,46 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
     t_end = checks.number("t_end", t_end, 0.0, math.inf, low_open=True, high_open=True,
                           allowed="a finite number with t_end > 0 (s)")
     n_points = checks.integer("n_points", n_points, 2, MAX_POINTS)
+    _check_run_points(model, t_end, schedule, n_points)
+    summary = _keep(keep) == "summary"
+    if progress is not None and not callable(progress):
+        raise ParameterError("progress", f"{type(progress).__name__} is not callable",
+                             "a callable progress(done, total) or None")
     param_sets, resolved = _resolved(model, param_sets)
     workers = worker_count(workers)
     if workers != 1:
         for key in {model.option_key(options) for _, options in resolved}:  # inherited by forked workers
             for n in (_grid_size(n_points), 1):
                 integrator(model.dae(dict(key)), method, rtol, atol, n)
+        if summary:
+            job = functools.partial(_summary_chunk, case, schedule, t_end, method, rtol, atol, n_points)
+            return parallel_map(job, param_sets, workers, size=CHUNK_RUNS, progress=progress)
         job = functools.partial(_serial_batch, case, method=method, t_end=t_end, rtol=rtol, atol=atol,
                                 torque=torque, n_points=n_points)
-        return parallel_map(job, param_sets, workers, unpack=unpack_trajectories)
+        return parallel_map(job, param_sets, workers, unpack=unpack_trajectories, progress=progress)
+    size = CHUNK_RUNS if summary else max(1, len(resolved))
+    out: list = []
+    for start in range(0, len(resolved), size):
+        out += _simulated(model, resolved[start:start + size], schedule, t_end, method, rtol, atol, n_points,
+                          summary)
+        if progress is not None:
+            progress(len(out), len(resolved))
+    return out
+
+
+def _keep(keep) -> str:
+    """``keep`` checked: ``trajectory`` or ``summary`` (any letter case)."""
+    name = keep.lower() if isinstance(keep, str) else None
+    if name not in KEEP:
+        raise ParameterError("keep", f"{checks.shown(keep)} is not a kind of result to keep",
+                             " or ".join(f"'{k}'" for k in KEEP))
+    return name
+
+
+def _simulated(model, resolved: list, schedule, t_end: float, method: Method, rtol: float, atol: float,
+               n_points: int, summary: bool) -> list[Trajectory] | list[RunSummary]:
+    """The runs of ``resolved`` ((values, options) each) from start to end, those that share
+    an option set in lockstep; one Trajectory (``summary``: RunSummary) per entry, in order."""
     runs, groups = [], {}
     for values, options in resolved:
         run = _start(model, values, options, schedule, t_end)
@@ -138,8 +210,32 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
     for key, members in groups.items():
         dae = model.dae(dict(key))
         _advance(model, dae, members, method, rtol, atol, n_points)
-        done.update(zip(map(id, members), assemble(model, dae, members, method, rtol, atol)))
+        done.update(zip(map(id, members), assemble(model, dae, members, method, rtol, atol, summary)))
     return [done[id(r)] for r in runs]
+
+
+def _check_run_points(model, t_end: float, schedule, n_points: int) -> None:
+    """Refuse a request whose output grid alone exceeds :data:`MAX_RUN_POINTS` points a run:
+    the stretches double from the first, min(t_end, the case's t_end), and every torque step
+    inside (0, t_end) starts one more; each adds ``_grid_size(n_points)`` points."""
+    first = min(t_end, model.t_end) / _STRETCHES
+    doublings = 1 if t_end <= first else 1 + math.ceil(math.log2(t_end / first))
+    inner = np.zeros(0) if schedule is None else schedule[0][1:-1]   # the breaks that cut a stretch
+    cuts = int(np.count_nonzero((inner > 0) & (inner < t_end)))
+    n = _grid_size(n_points)
+    points = (doublings + cuts) * n + 1
+    if points <= MAX_RUN_POINTS:
+        return
+    budget = f"more than a run keeps (MAX_RUN_POINTS = {MAX_RUN_POINTS:,})"
+    if cuts > doublings:
+        most = max(0, (MAX_RUN_POINTS - 1) // n - doublings)
+        raise ParameterError("torque", f"{cuts} torque steps before t_end = {t_end:g} s start {cuts + doublings} "
+                             f"stretches of {n} output intervals each, {points:,} points, {budget}",
+                             f"at most {most} torque steps inside (0, t_end) with n_points = {n_points}")
+    most = (MAX_RUN_POINTS - 1) // (doublings + cuts)
+    raise ParameterError("n_points", f"{n_points} output intervals per stretch over t_end = {t_end:g} s ("
+                         f"{doublings + cuts} stretches, each as long as the run before it) make {points:,} "
+                         f"points, {budget}", f"n_points <= {most} for this t_end, or a shorter t_end")
 
 
 def _resolved(model, param_sets) -> tuple[list, list]:
@@ -178,6 +274,15 @@ def _serial_batch(case, param_sets, **settings) -> tuple:
     return pack_trajectories(simulate_many(case, param_sets, workers=1, **settings))
 
 
+@interrupts.surfaced
+def _summary_chunk(case, schedule, t_end: float, method: Method, rtol: float, atol: float, n_points: int,
+                   param_sets: list) -> list[RunSummary]:
+    """One chunk of a parallel ``keep="summary"`` batch (arguments checked by the caller),
+    simulated in lockstep as in a serial batch: its summaries."""
+    model = get_model(case)
+    return _simulated(model, _resolved(model, param_sets)[1], schedule, t_end, method, rtol, atol, n_points, True)
+
+
 @memoized("unit grids", 16)
 def _unit_grid(n: int) -> np.ndarray:
     """The output grid of a stretch in scaled time, 0 .. 1 (n intervals); read-only."""
@@ -195,7 +300,9 @@ def _grid_size(n_points: int) -> int:
 def _advance(model, dae: DAE, runs: list[Run], method: Method, rtol: float, atol: float,
              n_points: int) -> None:
     """Advance the runs (of one option set) stretch by stretch, in lockstep, until each has
-    ended: integrate, locate the events on the stretch, act on them."""
+    ended: integrate, locate the events on the stretch, act on them, and end the runs that
+    exceed their work budget.  A run that has lasted ``_LOCKSTEP_SPANS`` first stretches goes
+    on alone once the others have ended or lasted as long."""
     stretch = min(runs[0].t_end, model.t_end) / _STRETCHES
     n = _grid_size(n_points)
     f_grid = integrator(dae, method, rtol, atol, n)
@@ -204,10 +311,12 @@ def _advance(model, dae: DAE, runs: list[Run], method: Method, rtol: float, atol
     terminal = np.array([e.action == "terminal" for e in dae.events])
     every = np.array([e.action == "continue" for e in dae.events])
     tau = _unit_grid(n)
+    kept: dict = {}
     while True:
         act = [r for r in runs if r.status is None]
         if not act:
             return
+        act = [r for r in act if r.t <= _LOCKSTEP_SPANS * stretch] or act[:1]
         st = _integrate(model, dae, act, method, f_grid, stretch, tau, directions)
         todo = _crossings_to_locate(dae, st, directions, terminal, every)
         requests, located = _locate_stops(model, dae, method, f_step, st, todo, n, rtol, atol, directions)
@@ -217,6 +326,32 @@ def _advance(model, dae: DAE, runs: list[Run], method: Method, rtol: float, atol
                 _failed_stretch(r, st.spans[i], method, st.errors[i])
             else:
                 _finish_stretch(dae, r, i, st, by_run.get(i, ()))
+        _spend_budget(act, n, kept, method)
+
+
+def _spend_budget(act: list[Run], n: int, kept: dict, method: Method) -> None:
+    """End, with status ``failed``, every run of ``act`` still going that has spent its work
+    budget (:data:`MAX_STEPS`, :data:`MAX_EVENTS`, :data:`MAX_RUN_POINTS`); ``kept`` holds
+    (pieces counted, points kept) by run."""
+    for r in act:
+        if r.status is not None:
+            continue
+        seen, points = kept.get(id(r), (0, 0))
+        points += sum(piece[0].size for piece in r.pieces[seen:])
+        kept[id(r)] = (len(r.pieces), points)
+        shorter = "a shorter t_end"
+        if r.stats["steps"] > MAX_STEPS:
+            spent = f"took {r.stats['steps']:,} {method.name.upper()} steps (MAX_STEPS = {MAX_STEPS:,})"
+        elif len(r.events) >= MAX_EVENTS:
+            spent = f"recorded {len(r.events):,} events (MAX_EVENTS = {MAX_EVENTS:,})"
+        elif points > MAX_RUN_POINTS:
+            spent = f"kept {points:,} output points (MAX_RUN_POINTS = {MAX_RUN_POINTS:,})"
+            shorter += " or fewer n_points"
+        else:
+            continue
+        r.status = "failed"
+        r.message = (f"stopped at t = {r.t:.10g} s of t_end = {r.t_end:g} s: the run {spent}, the work "
+                     f"budget of a run (winchocp.simulation.driver); {shorter} keeps within it")
 
 
 def _integrate(model, dae: DAE, act: list[Run], method: Method, f_grid, stretch: float, tau: np.ndarray,

@@ -1,5 +1,5 @@
 """A run of :func:`~winchocp.simulation.driver.simulate_many` while it advances, and the
-:class:`~winchocp.results.Trajectory` it ends as."""
+:class:`~winchocp.results.Trajectory` (or :class:`~winchocp.results.RunSummary`) it ends as."""
 from __future__ import annotations
 
 import math
@@ -9,7 +9,7 @@ import numpy as np
 
 from ..models import DAE
 from ..numerics import Method
-from ..results import ARRAY_FIELDS, SolverStats, Trajectory
+from ..results import ARRAY_FIELDS, RunSummary, SolverStats, Trajectory
 from .integrators import pointwise
 
 
@@ -64,8 +64,10 @@ class Run:
                             None if Z is None else np.broadcast_to(Z, t.shape)))
 
 
-def assemble(model, dae: DAE, runs: list[Run], method: Method, rtol: float, atol: float) -> list[Trajectory]:
-    """Turn finished runs into Trajectories; the outputs of all runs in one evaluation.
+def assemble(model, dae: DAE, runs: list[Run], method: Method, rtol: float, atol: float,
+             summary: bool = False) -> list[Trajectory] | list[RunSummary]:
+    """Turn finished runs into Trajectories (with ``summary``: into RunSummaries, the same
+    fields without the arrays); the outputs of all runs in one evaluation.
 
     S at the output points comes from the algebraic equation at the integrated state, as DAE
     codes do at output times (IDAS's interpolated S is consistent only to about ``rtol |S|``;
@@ -89,8 +91,6 @@ def assemble(model, dae: DAE, runs: list[Run], method: Method, rtol: float, atol
         sl = slice(start, start + size)
         start += size
         o = dict(zip(names, out[:, sl]))
-        extra = {k: v for k, v in o.items() if k not in ARRAY_FIELDS and k != "alg"}
-        extra["work"] = W[sl]
         energy_error = None
         if dae.has_energy:
             with np.errstate(all="ignore"):  # overflowing values of a failed run: NaN, quietly
@@ -99,12 +99,18 @@ def assemble(model, dae: DAE, runs: list[Run], method: Method, rtol: float, atol
         params = dict(r.values)
         if r.schedule:  # the torque of a schedule, not M: its value if it has one, else None
             params["M"] = float(r.torques[0]) if len(r.torques) == 1 else None
-        result.append(Trajectory(
-            case=model.name, method=method.name, params=params, options=dict(r.options),
-            t=t[sl], x=X[0, sl], v=X[1, sl], S=o["S"], omega=o["omega"], r=o["r"], ms=o["ms"],
-            mb=o["mb"], a=o["a"], taut=o["taut"], mode=P[-1, sl].astype(int), events=tuple(r.events),
+        fields = dict(
+            case=model.name, method=method.name, params=params, options=dict(r.options), events=tuple(r.events),
             status=r.status or "t_end", message=r.message,
             max_alg_residual=float(np.max(np.abs(o["alg"]))), energy_balance_error=energy_error,
             stats=SolverStats(**r.stats, interpolated_alg_residual=float(np.max(np.abs(own_alg[sl])))),
-            rtol=rtol, atol=atol, extra=extra))
+            rtol=rtol, atol=atol)
+        arrays = dict(t=t[sl], x=X[0, sl], v=X[1, sl], S=o["S"], omega=o["omega"], r=o["r"])
+        if summary:
+            result.append(RunSummary.at_end(arrays, **fields))
+            continue
+        extra = {k: v for k, v in o.items() if k not in ARRAY_FIELDS and k != "alg"}
+        extra["work"] = W[sl]
+        result.append(Trajectory(**arrays, ms=o["ms"], mb=o["mb"], a=o["a"], taut=o["taut"],
+                                 mode=P[-1, sl].astype(int), extra=extra, **fields))
     return result

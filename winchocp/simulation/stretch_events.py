@@ -114,7 +114,7 @@ def _drop_grazes(dae: DAE, st: Stretch, requests: list, located: list, rtol: flo
     for n, q in enumerate(cand):
         i, e, j, _s = requests[q]
         spec = dae.events[e]
-        d, v, a = spec.direction, xd[0, n], xd[1, n]
+        d, v, a = spec.direction, float(xd[0, n]), float(xd[1, n])  # Python floats overflow to inf quietly
         tol = 10.0 * (atol + rtol * length[n])
         rest = max(act[i].t_end - t[n], span)
         later = directions[e] * G[e, i, j + 1:]  # how far past the bound the stretch goes on

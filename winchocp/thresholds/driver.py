@@ -51,6 +51,10 @@ from .timedomain import TimeDomainSearch
 from .verify import REL, verification_runs
 from .xdomain import XDomainSearch
 
+#: most survey points accepted (``grid``): memory grows by ~1 KB a point, 70-190 MB at this
+#: maximum (cases 1-4, measured peak resident size of a whole threshold computation)
+MAX_GRID = 100_000
+
 #: the search of each kernel kind: ``x`` (autonomous: static or x-domain), ``time`` (time domain)
 SEARCHES: dict[str, type[Search]] = {"x": XDomainSearch, "time": TimeDomainSearch}
 
@@ -106,7 +110,10 @@ def threshold(case, params: Mapping[str, Any] | None = None, options: Mapping[st
     times the static maximum of the gravity torque; in the time domain, of the gravity torque
     at x0 after the first Newton horizon if that is larger).  ``verify`` simulates at
     M*(1 -+ 1e-6) (:func:`winchocp.simulate`).  ``grid``: output points of the survey runs
-    that seed Newton (at least 50).  ``start``, a previous result of the same case (one of
+    that seed Newton, 50 .. :data:`MAX_GRID` = 100,000 (each point holds the state and its
+    sensitivities of every survey run; at the maximum a threshold of cases 1-4 takes
+    1.3-2.4 s and 70-190 MB, at 10**6 points cases 3 and 4 take 5-13 s and 0.3-0.8 GB).
+    ``start``, a previous result of the same case (one of
     another case is refused), warm-starts Newton (continuation).  ``options`` holds option
     names only.
 
@@ -118,7 +125,8 @@ def threshold(case, params: Mapping[str, Any] | None = None, options: Mapping[st
     values, opts = threshold_inputs(model, params, options)
     rtol, atol, htol = _tolerances(rtol, atol, htol)
     # the survey finds the minimum of the speed along the run; a handful of points misses it
-    grid = checks.integer("grid", grid, 50, allowed="an integer >= 50 (default 401)")
+    grid = checks.integer("grid", grid, 50, MAX_GRID, allowed=f"an integer in [50, {MAX_GRID}] (default 401; "
+                          "the survey's memory grows with it)")
     verify = checks.flag("verify", verify)
     if max_torque is not None:
         max_torque = checks.number("max_torque", max_torque, 0.0, math.inf, low_open=True, high_open=True,
