@@ -605,7 +605,9 @@ def test_exit_1_says_why_on_stderr(capsys, monkeypatch, command, module, functio
     rc = main(command)
     out, err = capsys.readouterr()
     assert rc == 1
-    assert err.strip() == f"winchocp: {'not optimal (' + status + ')' if function == 'optimize' else 'threshold ' + status}: the reason, in words"
+    said = f"not optimal ({status}): the reason, in words; nothing written" if function == "optimize" else \
+        f"threshold {status}: the reason, in words"
+    assert err.strip() == f"winchocp: {said}"
 
 
 def test_a_plot_into_an_unwritable_folder_is_refused_before_the_run(capsys, monkeypatch):

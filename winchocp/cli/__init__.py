@@ -36,7 +36,8 @@ class _Parser(argparse.ArgumentParser):
         self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 
     def error(self, message: str):  # noqa: D401 - argparse API
-        self.exit(2, f"{self.prog}: error: {message}\n")
+        # one line: argparse quotes some arguments as typed (a newline or \r in them too)
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())}\n")
 
 
 def parse_sets(items: Sequence[str] | None) -> dict[str, Any]:
@@ -69,6 +70,8 @@ def parse_sets(items: Sequence[str] | None) -> dict[str, Any]:
 def writable_folder(text: str) -> Path:
     """A folder that can take new files (created when missing; an existing file is an error),
     checked before any work is done; raises ValueError saying why not."""
+    if "\x00" in text:  # pathlib says such a path does not exist; creating it fails
+        raise ValueError(f"{_shown(text)!r} holds a NUL byte, which no path can hold")
     path = Path(text)
     try:
         if path.exists() and not path.is_dir():
@@ -271,7 +274,7 @@ def _failure(parser: argparse.ArgumentParser, args: argparse.Namespace, err: Exc
     if isinstance(err, WinchError):
         return 2, f"error: {_one_line(err)}"
     if isinstance(err, OSError):  # e.g. an output folder that cannot be written
-        return 2, f"error: {err.filename or ''}: {err.strerror or err}"
+        return 2, "error: " + " ".join(f"{err.filename or ''}: {err.strerror or err}".split())
     return 1, (f"internal error ({type(err).__name__}: {_one_line(err)}); please report it "
                "(WINCHOCP_DEBUG=1 shows the traceback)")
 

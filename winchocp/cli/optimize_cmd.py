@@ -50,11 +50,12 @@ def run_optimize(args) -> int:
                    intervals=args.intervals, degree=args.degree, control=args.control)
     stem = f"optimal_{res.case}_{res.objective}"
     written = []
-    with output_set():  # the JSON and the PNG appear together, or neither
-        if args.out is not None:
+    optimal = res.status == "optimal"
+    with output_set():  # the JSON and the PNG appear together, or neither (nor for a failure)
+        if args.out is not None and optimal:
             written.append(write_atomic(args.out / f"{stem}.json",
                                         json.dumps(res.to_dict(trajectory=True), indent=2) + "\n"))
-        if args.plot:
+        if args.plot and optimal:
             written.append(plot_optimal(res, (args.out or Path(".")) / f"{stem}.png"))
     if args.json:
         emit_json(res.to_dict())
@@ -64,7 +65,8 @@ def run_optimize(args) -> int:
         print(res.summary())
         for path in written:
             print(f"wrote {path}")
-    if res.status != "optimal":  # exit 1, and why on stderr
-        say(f"winchocp: not optimal ({res.status}): {' '.join((res.message or 'see the summary').split())}")
+    if not optimal:  # exit 1, why on stderr, and no file
+        say(f"winchocp: not optimal ({res.status}): {' '.join((res.message or 'see the summary').split())}; "
+            "nothing written")
         return 1
     return 0

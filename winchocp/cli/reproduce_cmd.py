@@ -47,7 +47,7 @@ def run_reproduce(args) -> int:
     rows, optimal = [], []
     with output_set():  # every figure and table appears at the end, or none (on an error)
         for k, spec in enumerate(specs, 1):
-            print(f"[{k}/{len(specs)}] Fig. {spec.figure}: {spec.title}", file=sys.stderr, flush=True)
+            print(f"[{k}/{len(specs)}] Fig. {_flat(spec.figure)}: {_flat(spec.title)}", file=sys.stderr, flush=True)
             if spec.kind == "optimize":
                 optimal.append(_optimal_figure(spec, args.out))
                 continue
@@ -63,9 +63,14 @@ def run_reproduce(args) -> int:
     print(f"figures and tables written to {args.out}/", file=sys.stderr)
     failed = [o for o in optimal if o["status"] != "optimal"]
     for o in failed:
-        print(f"winchocp: Fig. {o['figure']} ({o['case']}, {o['objective']}): the optimum is not "
+        print(f"winchocp: Fig. {_flat(o['figure'])} ({o['case']}, {o['objective']}): the optimum is not "
               f"verified optimal (status {o['status']})", file=sys.stderr)
     return 1 if failed else 0
+
+
+def _flat(text: str) -> str:
+    """A text of a case file on one line (a row of the table, a line on stderr)."""
+    return " ".join(text.split())
 
 
 def _optimal_figure(spec, out: Path) -> dict:
@@ -88,12 +93,12 @@ def _table(rows: list[dict], optimal: list[dict]) -> str:
     only if it has rows; the status column as wide as its longest entry)."""
     def sim(r, w):
         ev = ", ".join(f"{e['name']} {e['t']:.6g}" for e in r["events"])
-        return (f"{r['figure']:>4} {r['case']:4} {r['run'][:34]:34} {r['status']:{w}} "
+        return (f"{_flat(r['figure']):>4} {r['case']:4} {_flat(r['run'])[:34]:34} {r['status']:{w}} "
                 f"{r['t_final']:12.7g} {r['x_final']:10.5g} {r['v_final']:13.5g}  {ev}")
 
     def opt(o, w):
         sw = ", ".join(f"{t:.6g}" for t in o["switching_times"])
-        return (f"{o['figure']:>4} {o['case']:4} {o['objective']:9} {o['status']:{w}} "
+        return (f"{_flat(o['figure']):>4} {o['case']:4} {o['objective']:9} {o['status']:{w}} "
                 f"{o['T']:11.7g} {o['objective_value']:12.7g}  {sw}")
 
     sections = []
