@@ -5,6 +5,7 @@ reported as any other (exit 130 for SIGINT, 143 for SIGTERM, one line, no traceb
 :func:`run` holds SIGINT and SIGTERM until :func:`winchocp.cli.main` installs its own
 handlers.
 """
+import os
 import signal
 import sys
 
@@ -23,6 +24,14 @@ def run() -> int:
     if early:  # arrived before main() took over, or after it finished
         word, code = ("terminated", 143) if early[0] == signal.SIGTERM else ("interrupted", 130)
         print(f"winchocp: {word}", file=sys.stderr)
+    if code in (130, 143):
+        # stopped by a signal, perhaps inside an extension module's import or call: leave
+        # without the interpreter's finalisation, which would run that module's half-made
+        # state (the output set has been discarded, the message printed)
+        for stream in (sys.stdout, sys.stderr):
+            if stream is not None:
+                stream.flush()
+        os._exit(code)
     return code
 
 
