@@ -289,6 +289,30 @@ def test_write_atomic_creates_and_replaces(tmp_path):
     assert os.listdir(target.parent) == ["out.txt"]
 
 
+def _failing_writes(monkeypatch, write) -> None:
+    """Files that fileio opens write through ``write(fh, data)`` (a disk that fails)."""
+    real_fdopen = os.fdopen
+
+    class Writer:
+        def __init__(self, fh):
+            self.fh = fh
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.fh.close()
+            return False
+
+        def write(self, data):
+            return write(self.fh, data)
+
+        def __getattr__(self, name):
+            return getattr(self.fh, name)
+
+    monkeypatch.setattr(fileio.os, "fdopen", lambda fd, mode: Writer(real_fdopen(fd, mode)))
+
+
 @pytest.mark.parametrize("where", ["replace", "fsync", "write"])
 def test_write_atomic_failure_keeps_old_file(tmp_path, monkeypatch, where):
     target = tmp_path / "out.json"
@@ -302,28 +326,11 @@ def test_write_atomic_failure_keeps_old_file(tmp_path, monkeypatch, where):
     elif where == "fsync":
         monkeypatch.setattr(fileio.os, "fsync", boom)
     else:  # half the data reaches the temp file, then the write fails
-        real_fdopen = os.fdopen
-
-        class HalfWriter:
-            def __init__(self, fh):
-                self.fh = fh
-
-            def __enter__(self):
-                return self
-
-            def __exit__(self, *exc):
-                self.fh.close()
-                return False
-
-            def write(self, data):
-                self.fh.write(data[:len(data) // 2])
-                self.fh.flush()
-                boom()
-
-            def __getattr__(self, name):
-                return getattr(self.fh, name)
-
-        monkeypatch.setattr(fileio.os, "fdopen", lambda fd, mode: HalfWriter(real_fdopen(fd, mode)))
+        def half_then_fail(fh, data):
+            fh.write(data[:len(data) // 2])
+            fh.flush()
+            boom()
+        _failing_writes(monkeypatch, half_then_fail)
     with pytest.raises(OSError):
         fileio.write_atomic(target, "new content that is long enough to be cut in half")
     assert target.read_text() == "old content"
@@ -630,21 +637,9 @@ def test_out_below_a_file_is_one_line_exit_2(capsys, tmp_path):
 def test_a_full_disk_names_the_file(capsys, tmp_path, monkeypatch):
     import errno
 
-    class Full:
-        def __init__(self, fh):
-            self.fh = fh
-
-        def __enter__(self):
-            return self
-
-        def __exit__(self, *exc):
-            self.fh.close()
-
-        def write(self, data):
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-
-    real_fdopen = fileio.os.fdopen
-    monkeypatch.setattr(fileio.os, "fdopen", lambda fd, mode: Full(real_fdopen(fd, mode)))
+    def full(fh, data):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    _failing_writes(monkeypatch, full)
     rc = main(["simulate", "ex1", "--out", str(tmp_path / "run")])
     out, err = capsys.readouterr()
     assert rc == 2
