@@ -33,6 +33,10 @@ _BINARY = {
 }
 _CACHE = BoundedCache("numpy replays", 256)  # id(f) -> Vectorized (which keeps f alive)
 _REPLAY_FROM = 16  # columns: below this CasADi's own call is cheaper than the replay
+#: columns replayed at a time: the work arrays of a block (~60 of them, 128 KB each) stay in
+#: the cache; on all 400,000 columns at once each instruction streams through main memory
+#: (guards of case 1 on 401,000 columns: 0.22 s at once, 0.018 s in blocks of 16,384)
+_BLOCK = 16384
 
 
 class Vectorized:
@@ -91,8 +95,12 @@ class Vectorized:
         for i, (a, rows) in enumerate(zip(inputs, self.rows)):
             if a.shape[0] == 1 and rows > 1:  # one row given for a vector input: every entry
                 inputs[i] = np.broadcast_to(a, (rows, a.shape[1]))
+        out = np.zeros((self.n_out, cols))
         with np.errstate(all="ignore"):
-            return self.replay(inputs, np.zeros((self.n_out, cols)))
+            for start in range(0, cols, _BLOCK):  # blocks that stay in the processor's cache
+                block = slice(start, start + _BLOCK)
+                self.replay([a[:, block] if a.shape[1] > 1 else a for a in inputs], out[:, block])
+        return out
 
     def _by_column(self, args, cols: int) -> np.ndarray:
         """Column by column through CasADi's buffer API (cheaper than a replay on few columns).
