@@ -5,8 +5,9 @@ The layers of ``winchocp`` (DEVELOPERS.md, "Layers"):
 - *utilities*: the top-level modules ``errors``, ``checks``, ``caching``, ``fileio``;
 - ``numerics``: calling CasADi from numpy; imports only the utilities;
 - ``models``: imports only the utilities and ``numerics``;
-- the solvers ``simulation``, ``thresholds``, ``ocp``: no ``cli``, no ``plotting``;
+- the solvers ``simulation``, ``thresholds``, ``ocp``: no ``studies``, ``cli``, ``plotting``;
 - ``results``: no solver;
+- ``studies`` (many runs: outcome maps), above the solvers: no ``cli``, no ``plotting``;
 - ``plotting`` and ``cli`` on top, free to import everything.
 
 A subpackage is used from outside only through its ``__init__`` (its public face), no
@@ -31,7 +32,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "winchocp"
 
-SUBPACKAGES = ("models", "numerics", "simulation", "thresholds", "ocp", "results", "plotting", "cli")
+SUBPACKAGES = ("models", "numerics", "simulation", "thresholds", "ocp", "results", "studies", "plotting", "cli")
 UTILITIES = ("errors", "checks", "caching", "fileio", "interrupts")
 SOLVERS = ("simulation", "thresholds", "ocp")
 ROOT_LAYER, MAIN_LAYER = "package root", "__main__"
@@ -42,8 +43,9 @@ FORBIDDEN = {
     "utilities": set(LAYERS) - {"utilities"},
     "numerics": set(LAYERS) - {"numerics", "utilities"},
     "models": set(LAYERS) - {"models", "utilities", "numerics"},
-    "results": set(SOLVERS),
-    **{solver: {"cli", "plotting"} for solver in SOLVERS},
+    "results": set(SOLVERS) | {"studies"},
+    **{solver: {"studies", "cli", "plotting"} for solver in SOLVERS},
+    "studies": {"cli", "plotting"},
     "plotting": set(),
     "cli": set(),
     ROOT_LAYER: set(),
@@ -425,7 +427,7 @@ def test_nothing_refers_outside_the_repository():
     assert not bad, _report("references to files outside the repository", bad)
 
 
-@pytest.mark.parametrize("rule", ["utilities", "numerics", "models", "results", *SOLVERS])
+@pytest.mark.parametrize("rule", ["utilities", "numerics", "models", "results", "studies", *SOLVERS])
 def test_forbidden_layers_are_known_layers(rule):
     """The table above names only real layers (a typo would silently allow an import)."""
     assert FORBIDDEN[rule] <= set(LAYERS)

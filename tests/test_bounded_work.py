@@ -26,7 +26,8 @@ from winchocp.cli import main
 from winchocp.errors import IntegrationError, ParameterError
 from winchocp.ocp import MAX_FIRST_INTERVALS, check_request
 from winchocp.ocp.problem import MAX_ACCELERATION
-from winchocp.simulation import driver as sim
+from winchocp.simulation import advance as sim
+from winchocp.simulation import driver
 from winchocp.thresholds.driver import MAX_GRID
 
 CASES = ("ex1", "ex2", "ex3", "ex4")
@@ -157,7 +158,7 @@ def test_a_run_stops_at_its_points_budget_where_the_grid_did_not_foresee_it(monk
     """The up-front estimate counts the doubling stretches and the torque steps; stretches
     it does not foresee (mode switches, retries) meet the same budget as the run goes."""
     monkeypatch.setattr(sim, "MAX_RUN_POINTS", 1_000)
-    monkeypatch.setattr(sim, "_check_run_points", lambda *args: None)
+    monkeypatch.setattr(driver, "_check_run_points", lambda *args: None)
     tr = simulate("ex3", OSCILLATING, t_end=1e4, raise_on_failure=False)
     assert tr.status == "failed" and "MAX_RUN_POINTS = 1,000" in tr.message and "n_points" in tr.message
     assert 1_000 < tr.t.size <= 1_000 + 400

@@ -419,7 +419,7 @@ def test_a_crossing_is_located_past_an_unconfirmed_hidden_excursion():
     """The stretch is cut at the first sign change of a stopping event; a hidden excursion
     (hint s, to be confirmed by integration) before it must not end the search."""
     from types import SimpleNamespace
-    from winchocp.simulation.driver import _stop_column
+    from winchocp.simulation.stretch_events import _stop_column
     events = [SimpleNamespace(action=a) for a in ("terminal", "continue", "terminal")]
     hits = [(0, 0, 0.3), (2, 1, None), (14, 2, None)]  # slack hint, drum_reversed, fully_wound
     assert _stop_column(hits, events, 400) == 14

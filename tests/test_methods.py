@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import winchocp
+import winchocp.simulation
 from winchocp import caching
 from winchocp.errors import ParameterError
 from winchocp.numerics import CVODES, IDAS, METHODS, Method, captured_stderr, get_method, integrator
@@ -179,7 +180,12 @@ def test_the_simulation_and_the_threshold_kernel_build_through_the_factory():
     winchocp.clear_caches()
     winchocp.simulate("ex1", method="idas", t_end=1.0)
     names = [entry[1].name() for entry in integrator.cache.values()]
-    assert sorted(names) == ["ex1_idas_1", "ex1_idas_400"]  # n_points = 400
+    assert names == ["ex1_idas_400"]  # n_points = 400; no event, no location step
+    winchocp.simulate("ex1", method="idas")  # fully wound: located by one-interval steps
+    assert "ex1_idas_1" in [entry[1].name() for entry in integrator.cache.values()]
+    winchocp.simulate_many("ex1", [{"M": 50.0 + k} for k in range(10)], method="idas")  # stacked
+    names = {entry[1].name() for entry in integrator.cache.values()}
+    assert {"ex1_cvodes_stack16_100", "ex1_idas_stack16_400", "ex1_idas_stack16_1"} <= names
     winchocp.threshold("ex3", verify=False)
     assert any(entry[1].name().startswith("thr_ex3_") for entry in integrator.cache.values())
 

@@ -355,17 +355,23 @@ def test_simulate_many_empty_and_bad_input():
 
 def test_simulate_many_on_worker_processes_equals_serial():
     """workers=2 splits the batch over two processes (>= 32 runs each); the results are the
-    serial ones, in order, failures included; a map-like callable is used as given."""
+    serial ones, in order, failures included; a map-like callable is used as given.  Run by
+    run (lockstep) they are the same to the last bit; stacked, each share is a stack of its
+    own, whose common step sequence differs within the tolerance."""
     rng = np.random.default_rng(7)
     sets = [{"M": float(M), "m": float(m)} for M, m in zip(rng.uniform(45, 70, 70), rng.uniform(15, 25, 70))]
     sets[5] = {"M": 1e300}  # an integrator failure, returned as data
-    serial = simulate_many("ex1", sets, method="cvodes")
+    serial = simulate_many("ex1", sets, method="cvodes", engine="lockstep")
     for workers in (2, -1, map):
-        parallel = simulate_many("ex1", sets, method="cvodes", workers=workers)
+        parallel = simulate_many("ex1", sets, method="cvodes", workers=workers, engine="lockstep")
         assert len(parallel) == len(sets)
         for a, b in zip(serial, parallel):
             _same(a, b, tol=0.0)
     assert parallel[5].status == "failed"
+    stacked = simulate_many("ex1", sets, method="cvodes", workers=2)
+    for a, b in zip(serial, stacked):
+        assert a.status == b.status and [e.name for e in a.events] == [e.name for e in b.events]
+        assert all(abs(ea.t - eb.t) < 1e-8 for ea, eb in zip(a.events, b.events))
 
 
 @pytest.mark.parametrize("bad", [0, -2, 1.5, "2", True])
@@ -408,9 +414,9 @@ def test_packed_trajectories_round_trip():
 
 def test_simulate_many_takes_an_iterator():
     sets = [{"M": 50.0 + k} for k in range(70)]
-    expected = [tr.t_final for tr in simulate_many("ex1", sets, method="cvodes")]
+    expected = [tr.t_final for tr in simulate_many("ex1", sets, method="cvodes", engine="lockstep")]
     for workers in (1, 2):
-        got = simulate_many("ex1", iter(sets), method="cvodes", workers=workers)
+        got = simulate_many("ex1", iter(sets), method="cvodes", engine="lockstep", workers=workers)
         assert [tr.t_final for tr in got] == expected
 
 
@@ -452,11 +458,11 @@ def test_worker_processes_are_reused_and_replaced_when_killed():
 
     from winchocp.simulation import parallel
     sets = [{"M": 50.0 + k / 10} for k in range(80)]
-    expected = [tr.t_final for tr in simulate_many("ex1", sets, method="cvodes")]
-    assert [tr.t_final for tr in simulate_many("ex1", sets, method="cvodes", workers=2)] == expected
+    expected = [tr.t_final for tr in simulate_many("ex1", sets, method="cvodes", engine="lockstep")]
+    assert [tr.t_final for tr in simulate_many("ex1", sets, method="cvodes", engine="lockstep", workers=2)] == expected
     pool = parallel._POOLS[2]
-    assert [tr.t_final for tr in simulate_many("ex1", sets, method="cvodes", workers=2)] == expected
+    assert [tr.t_final for tr in simulate_many("ex1", sets, method="cvodes", engine="lockstep", workers=2)] == expected
     assert parallel._POOLS[2] is pool  # reused
     os.kill(next(iter(pool._processes)), signal.SIGKILL)
-    assert [tr.t_final for tr in simulate_many("ex1", sets, method="cvodes", workers=2)] == expected
+    assert [tr.t_final for tr in simulate_many("ex1", sets, method="cvodes", engine="lockstep", workers=2)] == expected
     assert parallel._POOLS[2] is not pool

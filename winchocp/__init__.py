@@ -4,7 +4,8 @@ The four cases of the paper (``ex1`` .. ``ex4``) are CasADi DAEs with the rope t
 algebraic variable (:mod:`winchocp.models`).  The same DAE is simulated with SUNDIALS
 (:func:`simulate`, :mod:`winchocp.simulation`), analysed for the threshold torque
 (:func:`threshold`, :mod:`winchocp.thresholds`) and transcribed for optimal control
-(:func:`optimize`, :mod:`winchocp.ocp`); the results are frozen dataclasses
+(:func:`optimize`, :mod:`winchocp.ocp`); maps of many runs are studies
+(:func:`outcome_map`, :mod:`winchocp.studies`); the results are frozen dataclasses
 (:mod:`winchocp.results`).  matplotlib and scipy are not imported here.
 """
 from __future__ import annotations
@@ -24,16 +25,17 @@ _PUBLIC = {
     "MODELS": ".models", "Model": ".models", "get_model": ".models", "register_model": ".models",
     "unregister_model": ".models",
     "optimize": ".ocp",
-    "EventRecord": ".results", "OptimalResult": ".results", "ThresholdResult": ".results",
-    "Trajectory": ".results",
+    "EventRecord": ".results", "OptimalResult": ".results", "OutcomeMap": ".results",
+    "ThresholdResult": ".results", "Trajectory": ".results",
     "simulate": ".simulation", "simulate_many": ".simulation",
+    "outcome_map": ".studies",
     "sweep": ".thresholds", "threshold": ".thresholds",
 }
 
 __all__ = ["ConvergenceError", "EventRecord", "InfeasibleError", "IntegrationError", "MODELS", "Model",
-           "OptimalResult", "ParameterError", "ThresholdResult", "Trajectory", "clear_caches", "get_model",
-           "optimize", "register_model", "simulate", "simulate_many", "sweep", "threshold",
-           "unregister_model"]
+           "OptimalResult", "OutcomeMap", "ParameterError", "ThresholdResult", "Trajectory", "clear_caches",
+           "get_model", "optimize", "outcome_map", "register_model", "simulate", "simulate_many", "sweep",
+           "threshold", "unregister_model"]
 
 
 def __getattr__(name: str):
@@ -53,6 +55,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs: the names as if imported eagerl
     from .errors import ConvergenceError, InfeasibleError, IntegrationError, ParameterError
     from .models import MODELS, Model, get_model, register_model, unregister_model
     from .ocp import optimize
-    from .results import EventRecord, OptimalResult, ThresholdResult, Trajectory
+    from .results import EventRecord, OptimalResult, OutcomeMap, ThresholdResult, Trajectory
     from .simulation import simulate, simulate_many
+    from .studies import outcome_map
     from .thresholds import sweep, threshold

@@ -24,7 +24,7 @@ from .. import interrupts
 from ..errors import ConvergenceError, IntegrationError, ParameterError, WinchError
 
 #: sub-command modules, in the order ``winchocp --help`` lists them
-COMMAND_MODULES = ("simulate_cmd", "threshold_cmd", "optimize_cmd", "reproduce_cmd")
+COMMAND_MODULES = ("simulate_cmd", "threshold_cmd", "map_cmd", "optimize_cmd", "reproduce_cmd")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -141,6 +141,16 @@ def emit_json(obj: Any) -> None:
 def add_set_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="sets", action="append", metavar="NAME=VALUE", default=[],
                         help="set a parameter or option (repeatable); see 'winchocp cases'")
+
+
+def add_integration_arguments(parser: argparse.ArgumentParser, t_end_help: str) -> None:
+    """``--method``, ``--t-end``, ``--rtol`` and ``--atol`` of a command that simulates."""
+    parser.add_argument("--method", default="idas", help="idas (DAE, default) or cvodes (ODE form)")
+    parser.add_argument("--t-end", type=float, default=None, help=t_end_help)
+    parser.add_argument("--rtol", type=float, default=1e-10,
+                        help="relative tolerance, 1e-14 <= R < 1 (default 1e-10)")
+    parser.add_argument("--atol", type=float, default=1e-12,
+                        help="absolute tolerance on x (m) and v (m/s), 1e-30 <= A < 1 (default 1e-12)")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -5,7 +5,7 @@ import json
 import sys
 from pathlib import Path
 
-from . import add_set_argument, emit_json, figure_folder, out_folder, parse_sets
+from . import add_integration_arguments, add_set_argument, emit_json, figure_folder, out_folder, parse_sets
 
 
 def register(sub) -> None:
@@ -14,11 +14,7 @@ def register(sub) -> None:
                        "event (fully_wound, rope_unwound, slack) or t_end.")
     p.add_argument("case", help="ex1, ex2, ex3, ex4 (or circumferential, ground, radial, regulated)")
     add_set_argument(p)
-    p.add_argument("--method", default="idas", help="idas (DAE, default) or cvodes (ODE form)")
-    p.add_argument("--t-end", type=float, default=None, help="end time in s (default: per case)")
-    p.add_argument("--rtol", type=float, default=1e-10, help="relative tolerance, 1e-14 <= R < 1 (default 1e-10)")
-    p.add_argument("--atol", type=float, default=1e-12,
-                   help="absolute tolerance on x (m) and v (m/s), 1e-30 <= A < 1 (default 1e-12)")
+    add_integration_arguments(p, "end time in s (default: per case)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--out", type=out_folder, default=None,
                    help="write the trajectory CSV (columns: see the README) and the JSON into DIR")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from .base import Result, jsonable
 from .frozen import ReadOnlyDict
+from .maps import OutcomeMap
 from .optimal import JSON_FIELDS, MeshInfo, OptimalResult, Verification
 from .summary import RunSummary
 from .threshold import ThresholdResult
@@ -18,4 +19,4 @@ from .trajectory import (ARRAY_FIELDS, CSV_COLUMNS, EventRecord, SolverStats, Tr
 
 __all__ = ["ARRAY_FIELDS", "CSV_COLUMNS", "EventRecord", "JSON_FIELDS", "MeshInfo", "OptimalResult", "ReadOnlyDict",
            "Result", "SolverStats", "ThresholdResult", "Trajectory", "Verification", "jsonable", "pack_trajectories",
-           "unpack_trajectories", "RunSummary"]
+           "unpack_trajectories", "RunSummary", "OutcomeMap"]

@@ -38,11 +38,11 @@ def integrator(dae: DAE, method: str | Method, rtol: float, atol: float, n: int)
     ``xf`` (x, v and the work of the torque W, J) and ``zf`` (IDAS).
     """
     method = get_method(method)
-    return numerics.integrator(f"{dae.model.name}_{method.name}_{n}", method, lambda: _stretch(dae, method),
+    return numerics.integrator(f"{dae.model.name}_{method.name}_{n}", method, lambda: stretch_spec(dae, method),
                                n, rtol, atol, key=id(dae), owner=dae)
 
 
-def _stretch(dae: DAE, method: Method) -> dict:
+def stretch_spec(dae: DAE, method: Method) -> dict:
     """The problem dict of one stretch in the scaled time tau, with the work W as a state."""
     t_start, span, tau = ca.SX.sym("t_start"), ca.SX.sym("span"), ca.SX.sym("tau")
     base = method.spec(dae)

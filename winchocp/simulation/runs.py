@@ -36,6 +36,10 @@ class Run:
     events: list = field(default_factory=list)
     stats: dict = field(default_factory=lambda: dict(integrator_calls=0, steps=0, rhs_evals=0, jac_evals=0))
     schedule: bool = False  # the torque comes from a schedule, not from M
+    #: the stacked engine's prediction of where the run's stretch stops: (end of the scout
+    #: interval with the stop, the scout's x and v there, its work over the interval)
+    ahead: tuple | None = None
+    unscouted: bool = False  # go on without a prediction for one stretch
 
     def p(self, model) -> list[float]:
         seg = int(np.searchsorted(self.breaks, self.t, side="right") - 1)

@@ -13,9 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..models import DAE
-from ..numerics import Method
 from .events import locate
-from .integrators import pointwise, run_batch
+from .integrators import pointwise
 
 
 @dataclass
@@ -143,7 +142,7 @@ def _restart_side(g: np.ndarray, directions: np.ndarray, just_fired: set) -> Non
             g[e, 0] = -directions[e] * ztol
 
 
-def _locate(dae: DAE, method: Method, f_step, st: Stretch, requests: list, directions: np.ndarray) -> list:
+def _locate(dae: DAE, engine, st: Stretch, requests: list, directions: np.ndarray) -> list:
     """Locate every requested crossing ``(run, event, column before it, hint)`` of the
     stretch: (t, x, work since the grid point, x' there or None), None on failure, False
     for a hidden excursion that the integration does not confirm."""
@@ -166,8 +165,8 @@ def _locate(dae: DAE, method: Method, f_step, st: Stretch, requests: list, direc
 
     def evaluate(idx, t):
         pp = np.vstack([p_lo[:, idx], t_lo[idx], t - t_lo[idx]])
-        X1, _, Q1, errors = run_batch(f_step, dae, method, x_lo[:, idx], pp, [act[k].stats for k in ri[idx]],
-                                      count_steps=False)
+        X1, _, Q1, errors = engine.integrate(1, x_lo[:, idx], pp, [act[k].stats for k in ri[idx]],
+                                             count_steps=False)
         g, dg, xd, xdd, pw = _guards(dae, t, X1[:, :, 0].T, p_lo[:, idx])
         cols = np.arange(idx.size)
         h = d[idx] * g[ei[idx], cols]
@@ -228,3 +227,29 @@ def _crossing_points(t_ev, payload, delta, failed, real, x_lo) -> list:
             out.append((float(t_ev[k]), x_ev, float(w + pw * dt), np.asarray(xd + xdd * dt, float))
                        if np.all(np.isfinite(x_ev)) else None)
     return out
+
+
+def predicted_stretch(model, dae: DAE, runs: list, directions: np.ndarray) -> Stretch:
+    """The stretch of runs that stand at the start of the scout interval in which the
+    stacked engine predicted their stop: one interval, from the run's exact state to the
+    scout's state at the interval's end (``Run.ahead``).  Its crossings are located by
+    exact re-integrations from the start like any other; the end itself is never kept."""
+    B = len(runs)
+    t0 = np.array([r.t for r in runs])
+    t1 = np.array([r.ahead[0] for r in runs])
+    spans = t1 - t0
+    P = np.column_stack([r.p(model) + [r.t, s] for r, s in zip(runs, spans)])
+    X = np.stack([r.ahead[1] for r in runs])[:, :, None]  # (B, 2, 1)
+    Q = np.array([[r.ahead[2]] for r in runs])
+    x0 = np.stack([r.x for r in runs])
+    T = np.column_stack([t0, t1])
+    XX = np.concatenate([x0[:, :, None], X], axis=2)
+    QQ = np.concatenate([np.zeros((B, 1)), Q], axis=1)
+    GD = pointwise(dae.guard_values_function, T.ravel(), XX.transpose(1, 0, 2).reshape(2, -1),
+                   np.repeat(P[:-2], 2, axis=1)).reshape(2, len(dae.events), B, 2)
+    G, D = GD[0], GD[1]
+    for i, r in enumerate(runs):
+        if r.just_fired:
+            _restart_side(G[:, i], directions, r.just_fired)
+    Z = np.full((B, 1), np.nan)  # no tension of the integrator's own at the end (never kept)
+    return Stretch(runs, spans, P, X, Z, Q, [None] * B, T, XX, QQ, G, D)
