@@ -40,11 +40,16 @@ class Run:
     #: interval with the stop, the scout's x and v there, its work over the interval)
     ahead: tuple | None = None
     unscouted: bool = False  # go on without a prediction for one stretch
+    p_kept: tuple | None = None  # ((torque segment, mode), parameter vector)
 
     def p(self, model) -> list[float]:
-        seg = int(np.searchsorted(self.breaks, self.t, side="right") - 1)
-        vals = dict(self.values, M=float(self.torques[min(seg, len(self.torques) - 1)]))
-        return model.p_vector(vals, self.mode)
+        """The DAE parameter vector at the run's time: its torque segment and mode (kept
+        until either changes; the list is shared, not to be changed)."""
+        seg = min(int(np.searchsorted(self.breaks, self.t, side="right") - 1), len(self.torques) - 1)
+        if self.p_kept is None or self.p_kept[0] != (seg, self.mode):
+            vals = dict(self.values, M=float(self.torques[seg]))
+            self.p_kept = ((seg, self.mode), model.p_vector(vals, self.mode))
+        return self.p_kept[1]
 
     def span(self, stretch: float) -> float:
         """Length of the next stretch: ``stretch``, or the time the run has lasted if longer
