@@ -7,7 +7,8 @@ Side by side in one process, interleaved (A B C D, A B C D, ...), median of the 
 1. per case, paper data, rtol = 1e-10, atol = 1e-12 everywhere: ``winchocp.simulate`` with
    method idas and cvodes (integrators built by a warm-up run first, then reused) against
    ``solve_ivp`` LSODA and Radau with a hand-written right-hand side (plain Python/numpy,
-   written here from docs/model.md, not taken from the package) and the same events (the
+   written from docs/model.md in ``benchmarks/reference_odes.py``, not taken from the
+   package) and the same events (the
    terminal fully_wound / rope_unwound / slack, and the recorded stalled / drum_reversed;
    case 2 restarts at ground_cleared as the package does).  scipy is given the same output
    grid (``t_eval``).  Radau gets no Jacobian (finite differences), as a user would write it.
@@ -45,7 +46,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -57,8 +57,10 @@ import winchocp  # noqa: E402
 from winchocp import get_model, simulate, simulate_many  # noqa: E402
 from winchocp.fileio import write_atomic  # noqa: E402
 
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from reference_odes import make_problem, scipy_run  # noqa: E402  (right-hand sides from docs/model.md)
+
 RTOL, ATOL = 1e-10, 1e-12
-PI = math.pi
 #: reference answer (not timed): DOP853 at rtol 1e-13, atol 1e-15 on the same right-hand side
 REF_RTOL, REF_ATOL = 1e-13, 1e-15
 #: agreement required between every method and the reference (t_final in s; v_final: 10x that,
@@ -66,107 +68,6 @@ REF_RTOL, REF_ATOL = 1e-13, 1e-15
 #: at M = 40.254 sits just above its threshold torque (40.25 does not wind): the global error
 #: is amplified by orders of magnitude (plain SUNDIALS IDAS at rtol 1e-10 is off by ~4e-5 s).
 TOLERANCE = {"ex1": 1e-6, "ex2": 1e-6, "ex3": 1e-6, "ex4": 2e-4}
-
-
-# -- hand-written right-hand sides (docs/model.md) -----------------------------------------------
-def make_problem(case: str, p: dict, options: dict | None = None):
-    """(phases, y0): each phase is (rhs, events, acc) for solve_ivp; events as in the package."""
-    options = options or {}
-    l, m, Mb, g, M = p["l"], p["m"], p["Mb"], p["g"], p["M"]
-    rho = m / l
-    phases = []
-
-    def ev(fun, direction, terminal, name):
-        fun.direction, fun.terminal, fun.__name__ = direction, terminal, name
-        return fun
-
-    def common(acc, f=lambda t, y: 0.0):
-        return [
-            ev(lambda t, y: y[0] - l, +1, True, "fully_wound"),
-            ev(lambda t, y: y[0], -1, True, "rope_unwound"),
-            ev(lambda t, y: y[1], -1, False, "stalled"),
-            ev(lambda t, y: acc(t, y) + g + f(t, y), -1, True, "slack"),
-        ]
-
-    if case == "ex1":
-        r = p["r"]
-        c = 1.0 / ((m + Mb / 2) * r)
-
-        def acc(t, y):
-            return (M - r * (m - rho * y[0]) * g) * c
-        phases.append((acc, common(acc)))
-    elif case == "ex2":
-        r, h = p["r"], p["h"]
-        flux_paper = options.get("flux", "paper") == "paper"
-
-        def flux(v):
-            return v * abs(v) if flux_paper else max(v, 0.0) ** 2
-
-        def acc0(t, y):  # rope end on the ground: hanging length h, momentum flux rho v^2
-            x, v = y
-            return (M - r * rho * h * g - r * rho * flux(v)) / ((Mb / 2 + rho * x + rho * h) * r)
-
-        def acc1(t, y):  # ground cleared: case 1
-            return (M - r * (m - rho * y[0]) * g) / ((m + Mb / 2) * r)
-        ev0 = common(acc0, lambda t, y: flux(y[1]) / h)
-        ev0.append(ev(lambda t, y: y[0] - (l - h), +1, True, "ground_cleared"))
-        phases += [(acc0, ev0), (acc1, common(acc1))]
-    elif case == "ex3":  # bending = true, inertia = paper (the package's defaults)
-        r0, gr = p["r0"], p["gr"]
-
-        def acc(t, y):
-            x, v = y
-            ms, mb = m - rho * x, rho * x
-            r = math.sqrt(gr * x / PI + r0 * r0)
-            r_x = gr / (2 * PI * r)
-            r_xx = -gr * gr / (4 * PI * PI * r ** 3)
-            J = (Mb * r * r + mb * (r * r - r0 * r0)) / 2
-            arm = ms * (l - x) / 2
-            return (M - r * ms * g - arm * r_xx * v * v) / (J / r + arm * r_x + r * ms)
-        phases.append((acc, common(acc)))
-    elif case == "ex4":  # the Coriolis terms of eq. 3.33 cancel: (Mb + m) r a = M - ms g r
-        r0, alpha = p["r0"], p["alpha"]
-
-        def acc(t, y):
-            r = r0 + alpha * t
-            return (M - r * (m - rho * y[0]) * g) / ((Mb + m) * r)
-        events = common(acc)
-        events.append(ev(lambda t, y: (y[1] * (r0 + alpha * t) - y[0] * alpha) / (r0 + alpha * t) ** 2,
-                         -1, False, "drum_reversed"))
-        phases.append((acc, events))
-    else:
-        raise ValueError(case)
-    out = []
-    for acc, events in phases:
-        def rhs(t, y, acc=acc):
-            return np.array([y[1], acc(t, y)])
-        out.append((rhs, events))
-    return out, np.array([p["x0"], p["v0"]])
-
-
-def scipy_run(phases, y0, t_end, method, n_points=400, rtol=RTOL, atol=ATOL):
-    """Integrate the phases in turn; returns (t_final, y_final, events, nfev, njev, nlu, status)."""
-    t0, y, events = 0.0, np.asarray(y0, float), []
-    nfev = njev = nlu = 0
-    for k, (rhs, evs) in enumerate(phases):
-        grid = np.linspace(0.0, t_end, n_points + 1)
-        sol = solve_ivp(rhs, (t0, t_end), y, method=method, rtol=rtol, atol=atol, events=evs,
-                        t_eval=grid[grid > t0])
-        nfev, njev, nlu = nfev + sol.nfev, njev + sol.njev, nlu + sol.nlu
-        if sol.status < 0:
-            raise RuntimeError(f"{method}: {sol.message}")
-        fired = sorted((float(te[0]), e.__name__, ye[0]) for e, te, ye in zip(evs, sol.t_events, sol.y_events)
-                       if te.size and e.terminal)
-        for e, te, ye in zip(evs, sol.t_events, sol.y_events):
-            events += [(e.__name__, float(t)) for t in te if not e.terminal]
-        if not fired:
-            return t_end, sol.y[:, -1], events, nfev, njev, nlu, "t_end"
-        t_ev, name, y = fired[0]
-        events.append((name, t_ev))
-        if name != "ground_cleared" or k + 1 == len(phases):
-            return t_ev, y, events, nfev, njev, nlu, name
-        t0 = t_ev
-    raise AssertionError("unreachable")
 
 
 # -- timing helpers -----------------------------------------------------------------------------
