@@ -7,6 +7,9 @@ The layers of ``winchocp`` (DEVELOPERS.md, "Layers"):
 - ``models``: imports only the utilities and ``numerics``;
 - the solvers ``simulation``, ``thresholds``, ``ocp``: no ``studies``, ``cli``, ``plotting``;
 - ``results``: no solver;
+- ``validation`` (first-principles checks: the chain of case 2), at the solvers' level:
+  models, numerics, simulation, results and the utilities; imported by no one but ``cli``,
+  ``plotting`` (and the tests);
 - ``studies`` (many runs: outcome maps), above the solvers: no ``cli``, no ``plotting``;
 - ``plotting`` and ``cli`` on top, free to import everything.
 
@@ -32,7 +35,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "winchocp"
 
-SUBPACKAGES = ("models", "numerics", "simulation", "thresholds", "ocp", "results", "studies", "plotting", "cli")
+SUBPACKAGES = ("models", "numerics", "simulation", "thresholds", "ocp", "results", "validation", "studies", "plotting",
+               "cli")
 UTILITIES = ("errors", "checks", "caching", "fileio", "interrupts")
 SOLVERS = ("simulation", "thresholds", "ocp")
 ROOT_LAYER, MAIN_LAYER = "package root", "__main__"
@@ -43,13 +47,16 @@ FORBIDDEN = {
     "utilities": set(LAYERS) - {"utilities"},
     "numerics": set(LAYERS) - {"numerics", "utilities"},
     "models": set(LAYERS) - {"models", "utilities", "numerics"},
-    "results": set(SOLVERS) | {"studies"},
-    **{solver: {"studies", "cli", "plotting"} for solver in SOLVERS},
-    "studies": {"cli", "plotting"},
+    "results": set(SOLVERS) | {"studies", "validation"},
+    **{solver: {"studies", "cli", "plotting", "validation"} for solver in SOLVERS},
+    # first-principles checks (the chain of case 2): at the solvers' level, used by the
+    # interfaces and the tests only
+    "validation": set(LAYERS) - {"validation", "utilities", "numerics", "models", "simulation", "results"},
+    "studies": {"cli", "plotting", "validation"},
     "plotting": set(),
     "cli": set(),
-    ROOT_LAYER: set(),
-    MAIN_LAYER: set(),
+    ROOT_LAYER: {"validation"},
+    MAIN_LAYER: {"validation"},
 }
 
 #: (importing module, imported module) -> why it may bypass the imported subpackage's __init__
@@ -427,7 +434,8 @@ def test_nothing_refers_outside_the_repository():
     assert not bad, _report("references to files outside the repository", bad)
 
 
-@pytest.mark.parametrize("rule", ["utilities", "numerics", "models", "results", "studies", *SOLVERS])
+@pytest.mark.parametrize("rule", ["utilities", "numerics", "models", "results", "validation", "studies",
+                                  *SOLVERS])
 def test_forbidden_layers_are_known_layers(rule):
     """The table above names only real layers (a typo would silently allow an import)."""
     assert FORBIDDEN[rule] <= set(LAYERS)
