@@ -23,8 +23,8 @@ from winchocp.results.trajectory import CSV_COLUMNS
 
 ROOT = Path(__file__).resolve().parent.parent
 CASES_DIR = ROOT / "cases"
-REPORT_FIELDS = {"case", "params", "options", "method", "status", "message", "t_final", "final",
-                 "events", "max_alg_residual", "energy_balance_error"}
+REPORT_FIELDS = {"case", "params", "options", "method", "status", "message", "t_final", "t_final_error",
+                 "final", "events", "max_alg_residual", "energy_balance_error"}
 
 
 def run(capsys, *argv):
@@ -67,7 +67,7 @@ def test_simulate_json_schema(capsys, case, method):
     assert rep["final"]["x"] == pytest.approx(values["l"], abs=1e-8)
     assert isinstance(rep["events"], list) and rep["events"]
     for ev in rep["events"]:
-        assert set(ev) == {"name", "t", "x", "v"}
+        assert set(ev) == {"name", "t", "t_error", "x", "v"}
         assert isinstance(ev["name"], str) and all(isinstance(ev[k], float) for k in "txv")
     assert rep["events"][-1]["name"] == "fully_wound"
     assert rep["events"][-1]["t"] == rep["t_final"]

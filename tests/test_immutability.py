@@ -234,20 +234,21 @@ def test_trajectory_json_is_its_fields(trajectory):
     tr = trajectory
     expected = {"case": tr.case, "method": tr.method, "params": dict(tr.params), "options": dict(tr.options),
                 **{k: np.asarray(getattr(tr, k)).tolist() for k in ARRAY_FIELDS},
-                "events": [{"name": e.name, "t": e.t, "x": e.x, "v": e.v} for e in tr.events],
+                "events": [{"name": e.name, "t": e.t, "x": e.x, "v": e.v, "t_error": None} for e in tr.events],
                 "status": tr.status, "message": tr.message, "max_alg_residual": tr.max_alg_residual,
                 "energy_balance_error": tr.energy_balance_error,
                 "stats": {"integrator_calls": tr.stats.integrator_calls, "steps": tr.stats.steps,
                           "rhs_evals": tr.stats.rhs_evals, "jac_evals": tr.stats.jac_evals,
                           "interpolated_alg_residual": tr.stats.interpolated_alg_residual},
                 "rtol": tr.rtol, "atol": tr.atol,
-                "extra": {k: np.asarray(v).tolist() for k, v in tr.extra.items()}}
+                "extra": {k: np.asarray(v).tolist() for k, v in tr.extra.items()}, "t_final_error": None}
     assert all(np.all(np.isfinite(getattr(tr, k))) for k in ARRAY_FIELDS)
     assert json.loads(tr.to_json()) == expected
     report = {k: expected[k] for k in ("case", "params", "options", "method", "status", "message",
                                        "max_alg_residual", "energy_balance_error", "stats", "events")}
     report["t_final"] = expected["t"][-1]
     report["final"] = {k: expected[k][-1] for k in ("x", "v", "S", "omega", "r")}
+    report["t_final_error"] = None
     assert json.loads(tr.to_json(trajectory=False)) == report == tr.report()
     assert json.loads(json.dumps(tr.report())) == report
 
@@ -298,7 +299,7 @@ def test_records_are_frozen(wound, optimal, name):
            "Verification": optimal.verification}[name]
     assert type(rec).__name__ == name and isinstance(rec, (EventRecord, SolverStats, MeshInfo, Verification))
     values = {f.name: getattr(rec, f.name) for f in dataclasses.fields(rec)}
-    assert values and all(isinstance(v, (str, int, float, bool)) for v in values.values())
+    assert values and all(isinstance(v, (str, int, float, bool, type(None))) for v in values.values())
     for f in dataclasses.fields(rec):
         with pytest.raises(dataclasses.FrozenInstanceError):
             setattr(rec, f.name, values[f.name])

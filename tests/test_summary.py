@@ -133,7 +133,7 @@ def test_a_summary_is_a_frozen_result():
     with pytest.raises(dataclasses.FrozenInstanceError):
         s.t_final = 1.0
     assert s.to_dict() == {**tr.report(), "rtol": tr.rtol, "atol": tr.atol}
-    assert list(s.to_dict())[:len(tr.report())] == list(tr.report())
+    assert list(s.to_dict()) == [k for k in tr.report() if k != "t_final_error"] + ["rtol", "atol", "t_final_error"]
     assert json.loads(s.to_json()) == s.to_dict()
     assert s.event("ground_cleared") == tr.event("ground_cleared") and isinstance(s.events[0], EventRecord)
     assert isinstance(s.stats, SolverStats) and s.success
@@ -161,10 +161,11 @@ def test_chunks_are_simulated_one_after_another(chunk):
     chunk(3)
     sets = SETS["ex2"] + SETS["ex2"][:4]
     calls = []
-    summaries = simulate_many("ex2", sets, method="cvodes", keep="summary", progress=lambda *a: calls.append(a))
+    summaries = simulate_many("ex2", sets, method="cvodes", keep="summary", progress=lambda *a: calls.append(a),
+                              engine="lockstep")
     assert calls == [(3, 10), (6, 10), (9, 10), (10, 10)]
     by_chunk = [tr for k in range(0, len(sets), 3) for tr in simulate_many("ex2", sets[k:k + 3], method="cvodes")]
-    whole = simulate_many("ex2", sets, method="cvodes")
+    whole = simulate_many("ex2", sets, method="cvodes", engine="lockstep")
     for s, a, b in zip(summaries, by_chunk, whole):
         assert_summarises(s, a)
         assert_summarises(s, b, counters=False)

@@ -23,9 +23,10 @@ def register(sub) -> None:
 
 
 def _key_numbers(spec, label, traj) -> dict:
-    events = [{"name": e.name, "t": e.t, "x": e.x, "v": e.v} for e in traj.events]
+    events = [{"name": e.name, "t": e.t, "t_error": e.t_error, "x": e.x, "v": e.v} for e in traj.events]
     return {"figure": spec.figure, "case": spec.case, "run": label, "status": traj.status,
-            "t_final": traj.t_final, "x_final": float(traj.x[-1]), "v_final": float(traj.v[-1]),
+            "t_final": traj.t_final, "t_final_error": traj.t_final_error,
+            "x_final": float(traj.x[-1]), "v_final": float(traj.v[-1]),
             "v_max": float(traj.v.max()), "events": events}
 
 
@@ -51,7 +52,7 @@ def run_reproduce(args) -> int:
             if spec.kind == "optimize":
                 optimal.append(_optimal_figure(spec, args.out))
                 continue
-            trajs = [simulate(spec.case, run.params, method=spec.method, t_end=spec.t_end)
+            trajs = [simulate(spec.case, run.params, method=spec.method, t_end=spec.t_end, error_estimate=True)
                      for run in spec.runs]
             plot_figure(spec, trajs, args.out / f"{spec.stem}.png")
             rows += [_key_numbers(spec, run.label, tr) for run, tr in zip(spec.runs, trajs)]
@@ -90,11 +91,15 @@ def _optimal_figure(spec, out: Path) -> dict:
 
 def _table(rows: list[dict], optimal: list[dict]) -> str:
     """The key numbers as text: one section for the simulations, one for the optima (each
-    only if it has rows; the status column as wide as its longest entry)."""
+    only if it has rows; the status column as wide as its longest entry).  Simulated times
+    show the decimals their error estimate supports."""
+    from ..simulation.estimates import supported_digits
+
     def sim(r, w):
-        ev = ", ".join(f"{e['name']} {e['t']:.6g}" for e in r["events"])
+        ev = ", ".join(f"{e['name']} {supported_digits(e['t'], e['t_error'], 6)}" for e in r["events"])
         return (f"{_flat(r['figure']):>4} {r['case']:4} {_flat(r['run'])[:34]:34} {r['status']:{w}} "
-                f"{r['t_final']:12.7g} {r['x_final']:10.5g} {r['v_final']:13.5g}  {ev}")
+                f"{supported_digits(r['t_final'], r['t_final_error']):>12} {r['x_final']:10.5g} "
+                f"{r['v_final']:13.5g}  {ev}")
 
     def opt(o, w):
         sw = ", ".join(f"{t:.6g}" for t in o["switching_times"])

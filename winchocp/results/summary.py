@@ -40,6 +40,7 @@ class RunSummary(Result):
     stats: SolverStats
     rtol: float
     atol: float
+    t_final_error: float | None = None
 
     @classmethod
     def of(cls, trajectory: Trajectory) -> RunSummary:
@@ -49,7 +50,7 @@ class RunSummary(Result):
                           options=tr.options, method=tr.method, status=tr.status, message=tr.message,
                           events=tr.events, max_alg_residual=tr.max_alg_residual,
                           energy_balance_error=tr.energy_balance_error, stats=tr.stats, rtol=tr.rtol,
-                          atol=tr.atol)
+                          atol=tr.atol, t_final_error=tr.t_final_error)
 
     @classmethod
     def at_end(cls, arrays, **fields) -> RunSummary:

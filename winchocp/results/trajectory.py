@@ -20,12 +20,17 @@ CSV_COLUMNS = ARRAY_FIELDS
 
 @dataclass(frozen=True)
 class EventRecord(Record):
-    """An event located during simulation: its name, time (s) and state (m, m/s)."""
+    """An event located during simulation: its name, time (s) and state (m, m/s).
+
+    ``t_error`` (s): an estimate of the error of ``t``, the difference to the same event of
+    a run at tolerances 100 times tighter (``error_estimate=True``; ``inf`` where that run's
+    events differ), or None where no estimate was asked for."""
 
     name: str
     t: float
     x: float
     v: float
+    t_error: float | None = None
 
 
 @dataclass(frozen=True)
@@ -90,6 +95,8 @@ class Trajectory(Result):
     rtol: float
     atol: float
     extra: Mapping[str, np.ndarray] = field(default_factory=ReadOnlyDict)
+    #: an estimate of the error of ``t_final`` (s), as ``EventRecord.t_error``; None if not asked for
+    t_final_error: float | None = None
 
     @property
     def success(self) -> bool:
@@ -155,7 +162,7 @@ class Trajectory(Result):
     def report(self) -> dict[str, Any]:
         """The compact summary printed by ``winchocp simulate --json``: ``case``, ``params``,
         ``options``, ``method``, ``status``, ``message``, ``t_final``, ``final``, ``events``,
-        ``max_alg_residual``, ``energy_balance_error``, ``stats``."""
+        ``max_alg_residual``, ``energy_balance_error``, ``stats``, ``t_final_error``."""
         return jsonable({
             "case": self.case, "params": self.params, "options": self.options,
             "method": self.method, "status": self.status, "message": self.message,
@@ -163,7 +170,7 @@ class Trajectory(Result):
             "events": [e.to_dict() for e in self.events],
             "max_alg_residual": self.max_alg_residual,
             "energy_balance_error": self.energy_balance_error,
-            "stats": self.stats.to_dict(),
+            "stats": self.stats.to_dict(), "t_final_error": self.t_final_error,
         })
 
     def to_dict(self, trajectory: bool = True) -> dict:

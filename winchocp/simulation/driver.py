@@ -27,6 +27,7 @@ from .parallel import checked_executor, executor_map, failed_runs, parallel_map,
 from .runs import Run, assemble
 from .advance import MAX_POINTS, _advance, _check_run_points, _grid_size
 from .engines import STACK_MIN, Lockstep, Stacked, get_engine
+from .estimates import tighter, with_errors
 
 #: what :func:`simulate_many` returns per run (``keep``)
 KEEP = ("trajectory", "summary")
@@ -61,7 +62,7 @@ def _torque_schedule(torque) -> tuple[np.ndarray, np.ndarray]:
 def simulate(case, params: Mapping[str, Any] | None = None, *, method: str | Method = "idas",
              t_end: float | None = None, rtol: float = 1e-10, atol: float = 1e-12,
              torque: tuple[Sequence[float], Sequence[float]] | None = None,
-             n_points: int = 400, raise_on_failure: bool = True) -> Trajectory:
+             n_points: int = 400, raise_on_failure: bool = True, error_estimate: bool = False) -> Trajectory:
     """Simulate one case from its initial state until a terminal event or ``t_end``.
 
     ``case``: ``ex1`` .. ``ex4`` or an alias.  ``params`` maps parameter and option names
@@ -79,11 +80,13 @@ def simulate(case, params: Mapping[str, Any] | None = None, *, method: str | Met
     (``raise_on_failure=False`` returns it with status ``failed``), as does a run that spends
     its work budget (:data:`~winchocp.simulation.advance.MAX_STEPS` SUNDIALS steps, :data:`~winchocp.simulation.advance.MAX_EVENTS` events,
     :data:`~winchocp.simulation.advance.MAX_RUN_POINTS` output points; a request whose output grid alone exceeds the
-    latter is refused).
+    latter is refused).  ``error_estimate=True`` runs the case a second time at tolerances
+    100 times tighter and gives every event its ``t_error`` and the trajectory its
+    ``t_final_error`` (s): the differences (:mod:`winchocp.simulation.estimates`).
     """
     raise_on_failure = checks.flag("raise_on_failure", raise_on_failure)
     traj = simulate_many(case, [{} if params is None else params], method=method, t_end=t_end, rtol=rtol,
-                         atol=atol, torque=torque, n_points=n_points)[0]
+                         atol=atol, torque=torque, n_points=n_points, error_estimate=error_estimate)[0]
     if traj.status == "failed" and raise_on_failure:
         raise IntegrationError(traj.message, traj.t_final, traj)
     return traj
@@ -94,8 +97,8 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
                   t_end: float | None = None, rtol: float = 1e-10, atol: float = 1e-12,
                   torque: tuple[Sequence[float], Sequence[float]] | None = None,
                   n_points: int = 400, workers: int | Callable = 1, keep: str = "trajectory",
-                  progress: Callable[[int, int], Any] | None = None,
-                  executor: Any = None, engine: str = "auto") -> list[Trajectory] | list[RunSummary]:
+                  progress: Callable[[int, int], Any] | None = None, executor: Any = None,
+                  engine: str = "auto", error_estimate: bool = False) -> list[Trajectory] | list[RunSummary]:
     """Simulate many parameter sets of one case at once; failures are returned as data.
 
     ``param_sets``: a sequence of ``params`` mappings (a bad entry is named by its index);
@@ -124,16 +127,12 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
     they arrive, the runs of a task that fails returned as failed, status ``failed``).
     ``engine``: ``stacked`` (up to 1,024 runs of an option set in one SUNDIALS system, each
     run output on ``n_points`` intervals up to its stop: :mod:`~winchocp.simulation.engines`),
-    ``lockstep`` (each run on its own) or ``auto`` (stacked from 8 runs of an option set).
+    ``lockstep`` (each run on its own) or ``auto`` (stacked from 8 runs of an option set);
+    ``error_estimate`` as in :func:`simulate`, for every run.
     """
     model = get_model(case)
     method = get_method(method)
-    rtol = checks.number("rtol", rtol, RTOL_MIN, 1.0, high_open=True, allowed=f"a number with {RTOL_MIN:g} "
-                         "<= rtol < 1", below="is below what double precision resolves")
-    # IDAS does not return below atol ~1e-200 (case 1)
-    atol = checks.number("atol", atol, ATOL_MIN, 1.0, high_open=True,
-                         allowed=f"a number with {ATOL_MIN:g} <= atol < 1",
-                         below="is below what the integrators resolve on these states (metres and m/s)")
+    rtol, atol = _tolerances(rtol, atol)
     schedule = None if torque is None else _torque_schedule(torque)
     if t_end is None:
         t_end = model.t_end if schedule is None else float(schedule[0][-1])
@@ -145,6 +144,11 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
     engine = get_engine(engine)
     _check_progress(progress)
     param_sets, resolved = _resolved(model, param_sets)
+    if checks.flag("error_estimate", error_estimate):
+        again = functools.partial(simulate_many, case, param_sets, method=method, t_end=t_end, torque=torque,
+                                  n_points=n_points, workers=workers, keep=keep, executor=executor, engine=engine)
+        tight = dict(zip(("rtol", "atol"), tighter(rtol, atol)))
+        return with_errors(again(rtol=rtol, atol=atol, progress=progress), again(**tight))
     executor = checked_executor(executor, workers)
     workers = worker_count(workers)
     if workers != 1:
@@ -169,6 +173,17 @@ def simulate_many(case, param_sets: Sequence[Mapping[str, Any]], *, method: str 
         if progress is not None:
             progress(len(out), len(resolved))
     return out
+
+
+def _tolerances(rtol, atol) -> tuple[float, float]:
+    """``rtol`` and ``atol`` checked."""
+    rtol = checks.number("rtol", rtol, RTOL_MIN, 1.0, high_open=True, allowed=f"a number with {RTOL_MIN:g} "
+                         "<= rtol < 1", below="is below what double precision resolves")
+    # IDAS does not return below atol ~1e-200 (case 1)
+    atol = checks.number("atol", atol, ATOL_MIN, 1.0, high_open=True,
+                         allowed=f"a number with {ATOL_MIN:g} <= atol < 1",
+                         below="is below what the integrators resolve on these states (metres and m/s)")
+    return rtol, atol
 
 
 def _check_progress(progress) -> None:
