@@ -24,16 +24,24 @@ from scipy.integrate import solve_ivp
 G = 9.81
 
 #: Paper data per case (docs/model.md), the default options, and the package's default t_end.
+#: The paper's options (its printed equations; docs/model.md, "Where the paper's equations
+#: break first principles") are ``PAPER_OPTIONS``.
 DEFAULTS = {
-    "ex1": dict(M=49.25, l=20.0, m=20.0, Mb=10.0, r=0.25, g=G, x0=0.0, v0=0.0),
+    "ex1": dict(M=49.25, l=20.0, m=20.0, Mb=10.0, r=0.25, g=G, x0=0.0, v0=0.0, phi_w=0.0),
     "ex2": dict(M=60.0, l=80.0, m=80.0, Mb=10.0, r=0.25, h=20.0, g=G, x0=0.0, v0=0.0),
     "ex3": dict(M=50.0, l=20.0, m=20.0, Mb=10.0, r0=0.25, gr=0.02, g=G, x0=0.0, v0=0.0),
     "ex4": dict(M=40.254, l=20.0, m=20.0, Mb=10.0, r0=0.1, alpha=0.1, g=G, x0=0.0, v0=0.0),
 }
 OPTIONS = {
-    "ex1": dict(differentiate_inertia=False),
+    "ex1": dict(differentiate_inertia=False, wound_gravity=False),
+    "ex2": dict(flux="pickup"),
+    "ex3": dict(bending=False, inertia="annulus", kinematics="exact"),
+    "ex4": dict(),
+}
+PAPER_OPTIONS = {
+    "ex1": dict(differentiate_inertia=False, wound_gravity=False),
     "ex2": dict(flux="paper"),
-    "ex3": dict(bending=True, inertia="paper"),
+    "ex3": dict(bending=True, inertia="paper", kinematics="paper"),
     "ex4": dict(),
 }
 T_END = {"ex1": 20.0, "ex2": 40.0, "ex3": 20.0, "ex4": 20.0}
@@ -100,6 +108,8 @@ class Case:
             # (Mb/2 + mb) r a [+ rho r v^2] = M - r S  ->  (m + Mb/2) r a = M - r ms g [- rho r v^2]
             r = p["r"]
             drag = rho * r * v**2 if self.o["differentiate_inertia"] else 0.0
+            if self.o["wound_gravity"]:  # the outer turn's weight rho g r theta at offset r sin(theta)/theta
+                drag = drag + rho * g * r**2 * np.sin(x / r + p["phi_w"])
             return (M - r * ms * g - drag) / ((p["m"] + p["Mb"] / 2) * r)
         if self.case == "ex2":
             # (Mb/2 + mb) r a = M - r ms (a + g + f)
@@ -110,15 +120,23 @@ class Case:
             r = self.radius(t, x)
             r_x = gr / (2 * math.pi * r)
             r_xx = -gr**2 / (4 * math.pi**2 * r**3)
-            mb = self.mb(x)
-            J = {
-                "paper": (Mb * r**2 + mb * (r**2 - r0**2)) / 2,
-                "paper-components": Mb * r0**2 / 2 + mb * (r**2 - r0**2) / 2,
-                "annulus": Mb * r0**2 / 2 + mb * (r**2 + r0**2) / 2,
-            }[self.o["inertia"]]
+            J = self.inertia(x)
             # (J/r) a + b ms (l - x)/2 (r_xx v^2 + r_x a) + r ms (a + g) = M
             b = ms * (l - x) / 2 if self.o["bending"] else 0.0 * x
-            return (M - r * ms * g - b * r_xx * v**2) / (J / r + b * r_x + r * ms)
+            if self.o["kinematics"] == "paper":
+                return (M - r * ms * g - b * r_xx * v**2) / (J / r + b * r_x + r * ms)
+            # exact: J (a/r - v^2 r_x/r^2) + (J_x - rho r^2) v^2/(2 r) + b r'' + r ms (a + g) = M,
+            # J_x by hand, with d(r^2)/dx = gr/pi
+            J_x = {
+                "paper": (Mb * gr / math.pi + rho * (r**2 - r0**2) + rho * x * gr / math.pi) / 2,
+                "paper-components": (rho * (r**2 - r0**2) + rho * x * gr / math.pi) / 2,
+                "annulus": rho * r**2 + 0.0 * x,
+            }[self.o["inertia"]]
+            # the v^2 terms of rope arriving at r(x) vanish at x = l (no more rope arrives)
+            c = np.where(x < l, (J_x - rho * r**2) / (2 * r), 0.0)
+            gain = np.where(x < l, J * r_x / r**2, 0.0)
+            return ((M - r * ms * g - b * r_xx * v**2 + gain * v**2 - c * v**2)
+                    / (J / r + b * r_x + r * ms))
         # ex4: J eps + dJ omega = M - r S,  eps = (a r - 2 r alpha omega)/r^2  (r'' = 0)
         Mb, al = p["Mb"], p["alpha"]
         r = self.radius(t, x)
@@ -148,6 +166,42 @@ class Case:
         kinetic = 0.5 * (p["Mb"] / 2 + p["m"]) * v**2
         potential = -0.5 * self.rho * p["g"] * (p["l"] - x) ** 2
         return kinetic, potential
+
+    def inertia(self, x):
+        """Case 3: J of drum + wound rope for the inertia option (kg m^2)."""
+        p = self.p
+        r, r0, mb = self.radius(0.0, x), p["r0"], self.mb(x)
+        return {
+            "paper": (p["Mb"] * r**2 + mb * (r**2 - r0**2)) / 2,
+            "paper-components": p["Mb"] * r0**2 / 2 + mb * (r**2 - r0**2) / 2,
+            "annulus": p["Mb"] * r0**2 / 2 + mb * (r**2 + r0**2) / 2,
+        }[self.o["inertia"]]
+
+    def mechanical_energy(self, x, v, mode=0):
+        """Kinetic and potential energy (J) of cases 1-3 (docs/model.md, "Energy"): case 1 with
+        the outer turn's potential rho g r^2 (1 - cos(x/r + phi_w)) under wound_gravity; case 2
+        with the rope on the ground at depth h; case 3 with (J/2) (v/r)^2 for the drum."""
+        p, rho, g = self.p, self.rho, self.p["g"]
+        if self.case == "ex1":
+            kinetic, potential = self.energy(x, v)
+            if self.o["wound_gravity"]:
+                potential = potential + rho * g * p["r"] ** 2 * (1 - np.cos(x / p["r"] + p["phi_w"]))
+            return kinetic, potential
+        if self.case == "ex2":
+            ms, h = self.ms(x, mode), p["h"]
+            kinetic = 0.5 * (p["Mb"] / 2 + self.mb(x) + ms) * v**2
+            if mode == 0:
+                return kinetic, -rho * g * h * (h / 2 + p["l"] - h - x)
+            return kinetic, -0.5 * rho * g * (p["l"] - x) ** 2
+        if self.case == "ex3":
+            r = self.radius(0.0, x)
+            kinetic = 0.5 * self.inertia(x) * (v / r) ** 2 + 0.5 * self.ms(x) * v**2
+            return kinetic, -0.5 * rho * g * (p["l"] - x) ** 2
+        raise ValueError("no mechanical energy for case 4 (the mechanism does work)")
+
+    def ground_loss_rate(self, v, mode=0):
+        """Case 2: the power lost at the ground (W), rho |v|^3 / 2 in the ground phase."""
+        return 0.5 * self.rho * np.abs(v) ** 3 if (self.case == "ex2" and mode == 0) else 0.0 * v
 
     def initial_mode(self):
         if self.case != "ex2":

@@ -35,17 +35,19 @@ PAPER = {
 }
 #: parameter names exactly as docs/model.md names them
 NAMES = {
-    "ex1": {"M", "l", "m", "Mb", "r", "g", "x0", "v0"},
+    "ex1": {"M", "l", "m", "Mb", "r", "g", "x0", "v0", "phi_w"},
     "ex2": {"M", "l", "m", "Mb", "r", "g", "x0", "v0", "h"},
     "ex3": {"M", "l", "m", "Mb", "r0", "g", "x0", "v0", "gr"},
     "ex4": {"M", "l", "m", "Mb", "r0", "g", "x0", "v0", "alpha"},
 }
-#: options and their paper defaults (docs/model.md)
+#: options and their defaults (docs/model.md: the paper's where it is self-consistent, else
+#: the validated value)
 OPTIONS = {
-    "ex1": {"differentiate_inertia": ((False, True), False)},
-    "ex2": {"flux": (("paper", "pickup"), "paper")},
-    "ex3": {"bending": ((True, False), True),
-            "inertia": (("paper", "paper-components", "annulus"), "paper")},
+    "ex1": {"differentiate_inertia": ((False, True), False), "wound_gravity": ((False, True), False)},
+    "ex2": {"flux": (("paper", "pickup"), "pickup")},
+    "ex3": {"bending": ((True, False), False),
+            "inertia": (("paper", "paper-components", "annulus"), "annulus"),
+            "kinematics": (("exact", "paper"), "exact")},
     "ex4": {},
 }
 CASES = tuple(PAPER)
@@ -217,7 +219,7 @@ def test_bad_input_names_the_parameter(case, params, kwargs, name):
 def test_option_values_are_not_case_sensitive():
     assert simulate("ex2", {"flux": "PICKUP"}, method="cvodes").options == {"flux": "pickup"}
     assert get_model("ex3").resolve({"inertia": "Annulus", "bending": "FALSE"})[1] == {
-        "inertia": "annulus", "bending": False}
+        "inertia": "annulus", "bending": False, "kinematics": "exact"}
 
 
 def test_bad_option_value_lists_the_choices():
@@ -291,7 +293,7 @@ def test_trajectory_json_round_trip(traj):
     assert [e["name"] for e in back["events"]] == [e.name for e in traj.events] == \
         ["ground_cleared", "fully_wound"]
     assert back["events"][1] == {"name": "fully_wound", "t": traj.t_final, "x": traj.final["x"],
-                                 "v": traj.final["v"]}
+                                 "v": traj.final["v"], "t_error": None}
     assert back["status"] == "fully_wound" and back["case"] == "ex2"
     assert back["energy_balance_error"] is None
     assert isinstance(back["stats"], dict) and back["stats"]["steps"] > 0
@@ -344,7 +346,7 @@ def _random_point(case, rng):
     p = dict(M=rng.uniform(0, 150), l=l, m=rng.uniform(2, 100), Mb=rng.uniform(1, 30),
              g=rng.uniform(9.7, 9.9), r=rng.uniform(0.05, 0.6), r0=rng.uniform(0.05, 0.6),
              h=rng.uniform(0.05, 0.95) * l, gr=rng.uniform(0.002, 0.06), alpha=rng.uniform(0, 0.3),
-             mode=float(rng.integers(0, 2)) if case == "ex2" else 0.0)
+             mode=float(rng.integers(0, 2)) if case == "ex2" else 0.0, phi_w=rng.uniform(0, 6.28))
     x = np.array([rng.uniform(0, l), rng.uniform(-8, 8)])
     return p, x, rng.uniform(0, 15)
 

@@ -23,17 +23,17 @@ T_EVENT = 1e-8  # s
 SCENARIOS = {
     # name: (case, params, expected event names, expected status)
     "fully_wound": ("ex1", {}, ["fully_wound"], "fully_wound"),
-    "rope_unwound-paper": ("ex2", {"M": 30, "x0": 60}, ["rope_unwound"], "rope_unwound"),
+    "rope_unwound-paper": ("ex2", {"M": 30, "x0": 60, "flux": "paper"}, ["rope_unwound"], "rope_unwound"),
     "rope_unwound-pickup": ("ex2", {"M": 30, "x0": 60, "flux": "pickup"}, ["rope_unwound"],
                             "rope_unwound"),
     "ground_cleared": ("ex2", {}, ["ground_cleared", "fully_wound"], "fully_wound"),
-    "ground_touched": ("ex2", {"M": 30, "x0": 55, "v0": 4},
+    "ground_touched": ("ex2", {"M": 30, "x0": 55, "v0": 4, "flux": "paper"},
                        ["ground_cleared", "stalled", "ground_touched", "rope_unwound"], "rope_unwound"),
     "ground_touched-pickup": ("ex2", {"M": 30, "x0": 55, "v0": 4, "flux": "pickup"},
                               ["ground_cleared", "stalled", "ground_touched", "rope_unwound"],
                               "rope_unwound"),
     "boundary-start-winding": ("ex2", {"x0": 60, "M": 60}, ["fully_wound"], "fully_wound"),
-    "stalled-ex3": ("ex3", {"gr": 0.044}, ["stalled", "stalled"], "t_end"),
+    "stalled-ex3": ("ex3", {"gr": 0.044, **R.PAPER_OPTIONS["ex3"]}, ["stalled", "stalled"], "t_end"),
     "stalled-ex3-annulus": ("ex3", {"gr": 0.044, "inertia": "annulus", "bending": False},
                             ["stalled", "stalled"], "t_end"),
     "ex4-40.25": ("ex4", {"M": 40.25}, ["drum_reversed", "stalled", "rope_unwound"], "rope_unwound"),
@@ -63,10 +63,12 @@ SCENARIOS = {
     # the same at other data, on a 40 s run: a graze at 12.7 s was the stretch's first
     # stopping crossing, and once dropped it hid the stall after it (review)
     "graze-ex3-long": ("ex3", {"l": 53.25099338657844, "m": 14.390254579953776, "Mb": 33.892073468774456,
-                               "r0": 0.13290145329482025, "gr": 0.025005879859865673, "M": 19.07142810527443},
+                               "r0": 0.13290145329482025, "gr": 0.025005879859865673, "M": 19.07142810527443,
+                               **R.PAPER_OPTIONS["ex3"]},
                        ["stalled", "stalled"], "t_end"),
     "graze-ex3": ("ex3", {"l": 56.79814558301812, "m": 77.49232342378966, "Mb": 35.96218374790618,
-                          "r0": 0.15457611424885373, "gr": 0.04167139608334305, "M": 118.52522913195793},
+                          "r0": 0.15457611424885373, "gr": 0.04167139608334305, "M": 118.52522913195793,
+                          **R.PAPER_OPTIONS["ex3"]},
                   ["stalled", "stalled"], "t_end"),
 }
 
@@ -503,7 +505,7 @@ def test_a_graze_at_the_default_tolerance(method):
     case, params, names, status = SCENARIOS["graze-ex3"]
     tr = simulate(case, params, method=method)
     assert [e.name for e in tr.events] == names and tr.status == status
-    assert simulate("ex2", {"M": 30, "x0": 60}, method=method).status == "rope_unwound"
+    assert simulate("ex2", {"M": 30, "x0": 60, "flux": "paper"}, method=method).status == "rope_unwound"
 
 
 @pytest.mark.parametrize("method", METHODS)

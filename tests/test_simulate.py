@@ -46,8 +46,9 @@ CASES = [
     ("ex2", {"flux": "paper", "M": 30, "x0": 55, "v0": 4}),     # up through l - h and back
     ("ex2", {"flux": "pickup", "M": 30, "x0": 55, "v0": 4}),
 ] + [
-    ("ex3", {"bending": b, "inertia": i, "gr": gr})
-    for b in (True, False) for i in ("paper", "paper-components", "annulus") for gr in (0.02, 0.044)
+    ("ex3", {"bending": b, "inertia": i, "gr": gr, "kinematics": k})
+    for k in ("paper", "exact") for b in (True, False) for i in ("paper", "paper-components", "annulus")
+    for gr in (0.02, 0.044) if k == "paper" or not b   # exact: the validated variant, no Mg
 ] + [
     ("ex4", {"M": 40.254}),
     ("ex4", {"M": 40.25}),
@@ -168,7 +169,7 @@ def test_outputs_are_the_hand_written_functions_of_the_state(case, method):
     ("ex2", {"x0": 10, "v0": 2},
      20 * ((60 - 0.25 * 20 * (9.81 + 0.2)) / (35 * 0.25) + 9.81 + 0.2)),
     # unwinding (v0 = -2) with flux = paper: f = -v^2/h = -0.2; pickup: f = 0
-    ("ex2", {"x0": 10, "v0": -2},
+    ("ex2", {"x0": 10, "v0": -2, "flux": "paper"},
      20 * ((60 - 0.25 * 20 * (9.81 - 0.2)) / (35 * 0.25) + 9.81 - 0.2)),
     ("ex2", {"x0": 10, "v0": -2, "flux": "pickup"},
      20 * ((60 - 0.25 * 20 * 9.81) / (35 * 0.25) + 9.81)),
@@ -182,14 +183,19 @@ def test_consistent_initial_tension(case, params, expected, method):
     assert tr.t[0] == 0 and tr.x[0] == params.get("x0", 0) and tr.v[0] == params.get("v0", 0)
 
 
+#: the paper's options of case 3 (eq. 3.24 as printed, eps = a/r)
+PAPER3 = R.PAPER_OPTIONS["ex3"]
+
+
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("case, params", [
-    ("ex3", {"x0": 5.0, "v0": 1.5}), ("ex3", {"x0": 5.0, "v0": 1.5, "bending": False}),
-    ("ex3", {"x0": 5.0, "v0": 1.5, "inertia": "annulus", "gr": 0.044}),
+    ("ex3", {"x0": 5.0, "v0": 1.5, **PAPER3}), ("ex3", {"x0": 5.0, "v0": 1.5, **PAPER3, "bending": False}),
+    ("ex3", {"x0": 5.0, "v0": 1.5, **PAPER3, "inertia": "annulus", "gr": 0.044}),
     ("ex4", {"x0": 3.0, "v0": 1.0}), ("ex4", {"x0": 3.0, "v0": -1.0, "alpha": 0.3}),
 ])
 def test_consistent_initial_tension_cases_3_4(case, params, method):
-    """Case 3 (r'' contains a and v^2) and case 4 (omega, Coriolis terms), by hand."""
+    """Case 3 (r'' contains a and v^2; the paper's eq. 3.24-3.25) and case 4 (omega,
+    Coriolis terms), by hand."""
     p = {**R.DEFAULTS[case], **params}
     x, v, M, g, m, l, Mb = p["x0"], p["v0"], p["M"], p["g"], p["m"], p["l"], p["Mb"]
     ms, mb = m * (1 - x / l), m * x / l
@@ -319,12 +325,12 @@ def test_simulate_many_case4_and_case2_modes():
     sets4 = [{"M": 40.25}, {"M": 40.254}, {"M": 41.0, "alpha": 0.05}]
     for params, tr in zip(sets4, simulate_many("ex4", sets4)):
         _same(tr, simulate("ex4", params))
-    sets2 = [{"flux": "pickup", "M": 30, "x0": 60}, {}, {"M": 30, "x0": 60},
-             {"flux": "pickup"}, {"M": 30, "x0": 55, "v0": 4}]
+    sets2 = [{"flux": "pickup", "M": 30, "x0": 60}, {}, {"M": 30, "x0": 60, "flux": "paper"},
+             {"flux": "paper"}, {"M": 30, "x0": 55, "v0": 4}]
     many = simulate_many("ex2", sets2, method="cvodes")
     for params, tr in zip(sets2, many):
         _same(tr, simulate("ex2", params, method="cvodes"))
-    assert [tr.options["flux"] for tr in many] == ["pickup", "paper", "paper", "pickup", "paper"]
+    assert [tr.options["flux"] for tr in many] == ["pickup", "pickup", "paper", "paper", "pickup"]
 
 
 @pytest.mark.parametrize("method", METHODS)

@@ -68,7 +68,8 @@ def case_listing() -> list[dict]:
                             "range": p.allowed, "description": p.description}
                            for p in m.parameters],
             "options": [{"name": o.name, "choices": list(o.choices), "default": o.default,
-                         "description": o.description} for o in m.options],
+                         "description": o.description, "paper": o.paper, "validated": o.validated,
+                         "why": o.why, "marks": o.marks} for o in m.options],
             "events": [{"name": e.name, "action": e.action, "description": e.description}
                        for e in m.events],
             **extra.get(m.name, {}),
@@ -102,6 +103,8 @@ def run_cases(args) -> int:
             choices = "|".join(str(x).lower() if isinstance(x, bool) else str(x) for x in o["choices"])
             default = str(o["default"]).lower() if isinstance(o["default"], bool) else o["default"]
             w(f"  option {o['name']} = {choices} (default {default}): {o['description']}\n")
+            if o["marks"]:  # which value is the paper's, which is validated, and why
+                w(f"         {o['marks']}\n")
         w("  events: " + ", ".join(f"{e['name']} ({e['action']})" for e in c["events"]) + "\n")
         for p in c.get("optimal_control", ()):
             default = "none" if p["default"] is None else f"{p['default']:g}"

@@ -63,10 +63,16 @@ class DAE:
             "a": acc, "S": self.S, "taut": sub_a(s.a + p["g"] + ph.f),
             "power": sub_a(p["M"] * ph.omega),
         }
-        self.has_energy = ph.kinetic is not None
-        if self.has_energy:
+        # has_energy: the work of M alone balances kinetic + potential (the balance the
+        # simulation reports); a case with impacts also declares their power, "dissipation"
+        # (W), which the balance needs integrated: has_dissipation
+        self.has_dissipation = ph.dissipation is not None
+        self.has_energy = ph.kinetic is not None and not self.has_dissipation
+        if ph.kinetic is not None:
             outputs["kinetic"] = sub_a(ph.kinetic)
             outputs["potential"] = sub_a(ph.potential)
+        if self.has_dissipation:
+            outputs["dissipation"] = sub_a(ph.dissipation)
         outputs.update({k: sub_a(v) for k, v in ph.extra.items()})
         self.outputs = outputs
         self.events = model.events

@@ -6,9 +6,12 @@ Paper eq. (3.9)-(3.10).  Mode 0 (``ground``, x < l - h): the hanging length is h
 ground and the case is case 1 with ``ms = m (l - x)/l``.  The simulator switches mode at
 ``x = l - h`` in both directions (events ``ground_cleared`` / ``ground_touched``).
 
-Option ``flux``: ``paper`` uses ``sgn(v) rho v^2`` (the flux opposes the motion also while
-paying out, as eq. 3.10 is printed); ``pickup`` applies ``rho v^2`` only while v > 0.
-See ``docs/model.md``, "Case 2".
+Option ``flux``: ``pickup`` (the default, validated) applies ``rho v^2`` only while v > 0;
+``paper`` uses ``sgn(v) rho v^2`` (the flux opposes the motion also while paying out, as
+eq. 3.10 is printed).  Energy: ``(Mb/2 + mb + ms) v^2/2`` kinetic, the potential of the
+hanging rope and of the rope on the ground (at depth h), and the power lost at the ground,
+``rho |v|^3 / 2`` (the pick-up loss while winding, the kinetic energy of the rope laid down
+while paying out).  See ``docs/model.md``, "Case 2" and "Energy".
 """
 from __future__ import annotations
 
@@ -29,9 +32,12 @@ class Ground(Model):
         Parameter("h", "m", 20.0, "height of the drum axis above the ground (0 < h < l)",
                   low=0.0),
     )
-    options = (Option("flux", ("paper", "pickup"), "paper",
+    options = (Option("flux", ("paper", "pickup"), "pickup",
                       "paper: flux force sgn(v) rho v^2 as in eq. (3.10); "
-                      "pickup: rho v^2 only while winding (v > 0)"),)
+                      "pickup: rho v^2 only while winding (v > 0)",
+                      paper="paper", validated="pickup",
+                      why="a rope carries no compression: the rope laid down is stopped by the "
+                          "ground, not by the rope above"),)
     modes = ("ground", "hanging")
     extra_events = (
         EventSpec("ground_cleared", +1, "switch", "x reaches l - h: the rope end leaves the ground",
@@ -71,5 +77,12 @@ class Ground(Model):
         else:
             flux = ca.fmax(s.v, 0) ** 2 / p["h"]
         f = ca.if_else(on_ground, flux, 0)
+        # the hanging rope from the axis down to depth h (or to l - x), the rest on the ground
+        # at depth h; the wound rope on the axis
+        h, g = p["h"], p["g"]
+        potential = ca.if_else(on_ground, -rho * g * h * (h / 2 + p["l"] - h - s.x),
+                               -0.5 * rho * g * (p["l"] - s.x) ** 2)
         return Physics(ms=ms, mb=mb, r=r, omega=omega, drum=drum, f=f,
+                       kinetic=0.5 * (p["Mb"] / 2 + mb + ms) * s.v**2, potential=potential,
+                       dissipation=ca.if_else(on_ground, 0.5 * rho * ca.fabs(s.v) ** 3, 0),
                        extra={"mp": ca.if_else(on_ground, rho * (p["l"] - p["h"] - s.x), 0)})

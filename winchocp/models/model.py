@@ -68,7 +68,10 @@ class Physics:
     the drum (m); ``omega``: the drum's angular velocity (rad/s).  ``drum`` is the drum
     equation as a residual linear in ``a`` and ``S``; ``f`` the rope force per unit hanging
     mass beyond gravity and inertia (momentum flux, N/kg); ``kinetic``/``potential`` the
-    mechanical energy (J) where the case conserves it; ``extra`` further named outputs.
+    mechanical energy (J) where the case declares it; ``dissipation`` the power (W, >= 0)
+    lost at the impacts of the case (the pick-up and landing of case 2), so that the work
+    of M is the change of ``kinetic + potential`` plus the integral of ``dissipation``;
+    ``extra`` further named outputs.
     """
 
     ms: Any
@@ -79,6 +82,7 @@ class Physics:
     f: Any = 0.0
     kinetic: Any = None
     potential: Any = None
+    dissipation: Any = None
     extra: Mapping[str, Any] = field(default_factory=dict)
 
 

@@ -61,12 +61,31 @@ class Parameter:
 
 @dataclass(frozen=True)
 class Option:
-    """A discrete modelling choice (one of ``choices``) that changes the equations."""
+    """A discrete modelling choice (one of ``choices``) that changes the equations.
+
+    ``paper`` is the value that gives the paper's printed equations and ``validated`` the
+    value that agrees with first principles (energy balance, Lagrange's equations; either
+    may be the default, both may be the same value), ``why`` says why in one line
+    (``docs/model.md``, "Where the paper's equations break first principles").
+    """
 
     name: str
     choices: tuple
     default: Any
     description: str
+    paper: Any = None
+    validated: Any = None
+    why: str = ""
+
+    @property
+    def marks(self) -> str:
+        """One line: which value is the paper's, which is validated, and why ("" if neither
+        is declared)."""
+        if self.paper is None and self.validated is None:
+            return ""
+        parts = [f"{label} {_fmt_choice(value)}" for label, value in
+                 (("paper:", self.paper), ("validated:", self.validated)) if value is not None]
+        return "; ".join(parts) + (f" ({self.why})" if self.why else "")
 
     @property
     def allowed(self) -> str:

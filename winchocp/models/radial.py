@@ -10,7 +10,13 @@ and is solved for it.  Option ``inertia`` selects J (the paper is not consistent
 - ``paper-components``: ``Mb r0^2/2 + mb (r^2 - r0^2)/2`` from (3.14) + (3.15);
 - ``annulus``: ``Mb r0^2/2 + mb (r^2 + r0^2)/2``, a thick cylinder of rope.
 
-See ``docs/model.md``, "Case 3".
+Option ``kinematics``: ``paper`` takes ``eps = a/r`` as the paper does; ``exact`` (the
+default) differentiates ``omega = v/r(x)``, ``eps = a/r - v^2 r_x/r^2``, and writes the drum
+equation that Lagrange's equation of the whole system gives for the chosen J,
+``J eps + (J_x - rho r^2) v^2/(2 r) + Mg = M - r S`` (the middle term vanishes for
+``annulus``, whose ``J_x = rho r^2``): without ``Mg`` the work of M is then the change of
+``J omega^2/2 + ms v^2/2 - rho g (l - x)^2/2``.  The defaults are the validated values
+(``annulus``, ``bending = false``, ``exact``).  See ``docs/model.md``, "Case 3".
 """
 from __future__ import annotations
 
@@ -32,10 +38,18 @@ class Radial(Model):
         Parameter("gr", "m", 0.02, "rope thickness (square cross-section)", low=0.0),
     )
     options = (
-        Option("bending", (True, False), True,
-               "true: include the bending moment Mg = ms r'' (l - x)/2 (eq. 3.24); false: eq. 3.25"),
-        Option("inertia", ("paper", "paper-components", "annulus"), "paper",
-               "moment of inertia of drum + wound rope (see docs/model.md)"),
+        Option("bending", (True, False), False,
+               "true: include the bending moment Mg = ms r'' (l - x)/2 (eq. 3.24); false: eq. 3.25",
+               paper=True, validated=False,
+               why="a flexible rope carries no couple; it tilts by atan(r''/(g + a)) instead"),
+        Option("inertia", ("paper", "paper-components", "annulus"), "annulus",
+               "moment of inertia of drum + wound rope (see docs/model.md)",
+               paper="paper", validated="annulus",
+               why="complete layers of a square rope fill the annulus from r0 to r exactly"),
+        Option("kinematics", ("exact", "paper"), "exact",
+               "exact: eps = a/r - v^2 r_x/r^2 and Lagrange's drum equation; paper: eps = a/r",
+               paper="paper", validated="exact",
+               why="the rope is laid at r(x), so v = r omega at every instant"),
     )
     t_end = 20.0
     ocp_T = 6.0  #: s (the minimum hoisting time at Mmax = 80 N m is 3.64 s)
@@ -55,6 +69,18 @@ class Radial(Model):
             "annulus": p["Mb"] * r0**2 / 2 + mb * (r**2 + r0**2) / 2,
         }[options["inertia"]]
         bending = ms * r_dd * (p["l"] - s.x) / 2 if options["bending"] else 0
-        drum = J * s.a / r + bending - (p["M"] - r * s.S)
-        return Physics(ms=ms, mb=mb, r=r, omega=s.v / r, drum=drum,
+        if options["kinematics"] == "paper":
+            drum = J * s.a / r + bending - (p["M"] - r * s.S)
+        else:
+            # the v^2 terms come from rope arriving at r(x); at x = l (and in the simulator's
+            # continuation past it, which sees x = l) no more rope arrives: they vanish there
+            arriving = ca.if_else(s.x < p["l"], 1, 0)
+            eps = s.a / r - arriving * s.v**2 * r_x / r**2
+            J_x = ca.jacobian(J, s.x)
+            drum = (J * eps + arriving * (J_x - rho * r**2) * s.v**2 / (2 * r) + bending
+                    - (p["M"] - r * s.S))
+        omega = s.v / r
+        return Physics(ms=ms, mb=mb, r=r, omega=omega, drum=drum,
+                       kinetic=0.5 * J * omega**2 + 0.5 * ms * s.v**2,
+                       potential=-0.5 * rho * p["g"] * (p["l"] - s.x) ** 2,
                        extra={"r_dot": r_x * s.v, "bending_moment": bending})
