@@ -139,9 +139,9 @@ def test_registered_model_unpickles_as_itself_and_copies_apart():
 
 def test_optimize_uses_the_checked_tolerances():
     """Decimal passes the number check; the raw Decimal was then used (TypeError)."""
-    res = winchocp.optimize("ex1", "time", intervals=20, refine=False, tol=Decimal("1e-3"),
+    res = winchocp.optimize("ex1", "time", intervals=20, refine=False, verify_result=False, tol=Decimal("1e-3"),
                             state_tol=Decimal("1e-3"), path_tol=Decimal("1e-3"))
-    assert res.status == "optimal"
+    assert res.status == "unverified"  # one uniform mesh, not re-simulated
     assert all(isinstance(v, float) for v in res.tolerances.values() if v is not None)
 
 

@@ -321,7 +321,7 @@ def test_nlp_is_built_once_and_reused():
     n0 = collocation.cache_info()["entries"]
     res = optimize("ex1", "time", params={"Mmax": 75.0, "taut_margin": 0.5}, verify_result=False)
     assert collocation.cache_info()["entries"] == n0      # new numbers, same NLPs
-    assert res.T > reference_time()[0] and res.status == "optimal"
+    assert res.T > reference_time()[0] and res.status == "unverified" and res.converged  # (refined only)
     assert abs(res.T - reference_time_margin(75.0, 0.5)) < 1e-6
 
 
@@ -420,9 +420,9 @@ def test_a_uniform_mesh_that_misses_the_state_tolerance_is_not_optimal():
     assert set(res.tolerances) == {"state_tol", "path_tol"}
     assert res.verification.x_error > res.tolerances["state_tol"]
     assert not res.converged and res.status != "optimal" and "misses its tolerances" in res.message
-    res = optimize("ex1", "effort", refine=False)  # 100 intervals: the replay meets them
-    assert res.converged and res.status == "optimal"
-    assert res.verification.x_error <= res.tolerances["state_tol"]
+    res = optimize("ex1", "effort", refine=False)  # 100 intervals: the replay meets them ...
+    assert res.status == "unverified" and not res.converged   # ... but the mesh was not refined
+    assert res.verification.x_error <= res.tolerances["state_tol"] and "refine=False" in res.message
 
 
 @pytest.mark.parametrize("kwargs, name", [({"state_tol": 0}, "state_tol"), ({"tol": -1.0}, "tol"),
@@ -600,7 +600,7 @@ def test_a_close_effort_re_solve_simulates_no_guess(monkeypatch):
     real = winchocp_opt.simulated_guess
     monkeypatch.setattr(winchocp_opt, "simulated_guess", lambda pr: calls.append(pr.objective) or real(pr))
     again = optimize("ex1", "effort", params={"T": 8.0, "Mmax": 78.0}, **kw)
-    assert calls == [] and again.status == "optimal"
+    assert calls == [] and again.status == "unverified"   # (neither refined nor re-simulated)
     J_ref, _ = reference_effort(8.0, 78.0)
     # piecewise-linear torque on 100 uniform intervals: ~1e-6 of the optimum (the measured
     # discretisation error is 3.6e-7)
@@ -650,7 +650,7 @@ def test_a_failed_restart_is_not_tried_twice(monkeypatch):
     again = optimize("ex1", "effort", params={"T": 8.0, "Mmax": 78.0}, **kw)
     assert calls == [("time", True), ("time", False), ("effort", True), ("effort", False)]
     J_ref, _ = reference_effort(8.0, 78.0)
-    assert again.status == "optimal" and abs(again.objective_value - J_ref) / J_ref < 2e-4
+    assert again.status == "unverified" and abs(again.objective_value - J_ref) / J_ref < 2e-4
 
 
 def test_a_model_registered_from_outside_is_optimized():

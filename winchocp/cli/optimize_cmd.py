@@ -17,7 +17,9 @@ def register(sub) -> None:
         "arc structure is detected, the switching times are solved for, the mesh is refined, "
         "and the optimal control is re-simulated with IDAS.  Defaults: Mmax = 80 N m, "
         "taut_margin = 0 N/kg, target = l, from rest at x0; T of effort and peak per case, v_max "
-        "and dM_max none ('winchocp cases' lists them).")
+        "and dM_max none ('winchocp cases' lists them).  Exit 0 for an optimal result, and for an "
+        "unverified one (--no-refine, --no-verify: a line on stderr says what was not checked); exit 1, "
+        "writing no file, where a check failed or IPOPT did not converge.")
     p.add_argument("case", help="ex1, ex2, ex3, ex4 (or an alias)")
     p.add_argument("--objective", type=str.lower, choices=("time", "effort", "peak"), default="time",
                    help="what to minimise (default time; any letter case)")
@@ -28,6 +30,15 @@ def register(sub) -> None:
     p.add_argument("--control", type=str.lower, choices=("constant", "linear"), default="constant",
                    help="torque on interior arcs: piecewise constant (default) or continuous "
                    "piecewise linear")
+    p.add_argument("--sensitivities", action="store_true",
+                   help="also give the derivative of the optimum (T*, J* or the peak) in every parameter "
+                   "of the case and of the problem, one line each with its unit (with --json: the "
+                   "field 'sensitivities')")
+    p.add_argument("--no-refine", dest="refine", action="store_false",
+                   help="solve the first, uniform mesh only (no arc structure, no refinement): the "
+                   "result is 'unverified'")
+    p.add_argument("--no-verify", dest="verify", action="store_false",
+                   help="skip the IDAS re-simulation of the optimal control: the result is 'unverified'")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--out", type=out_folder, default=None,
                    help="folder for optimal_CASE_OBJECTIVE.json (with the trajectory) and the "
@@ -47,15 +58,17 @@ def run_optimize(args) -> int:
     if args.plot:
         figure_folder(args.out)
     res = optimize(args.case, args.objective, params=parse_sets(args.sets),
-                   intervals=args.intervals, degree=args.degree, control=args.control)
+                   intervals=args.intervals, degree=args.degree, control=args.control,
+                   refine=args.refine, verify_result=args.verify, sensitivities=args.sensitivities)
     stem = f"optimal_{res.case}_{res.objective}"
     written = []
-    optimal = res.status == "optimal"
+    # an unverified result is what was asked for (--no-refine, --no-verify), not a failure
+    usable = res.status in ("optimal", "unverified")
     with output_set():  # the JSON and the PNG appear together, or neither (nor for a failure)
-        if args.out is not None and optimal:
+        if args.out is not None and usable:
             written.append(write_atomic(args.out / f"{stem}.json",
                                         json.dumps(res.to_dict(trajectory=True), indent=2) + "\n"))
-        if args.plot and optimal:
+        if args.plot and usable:
             written.append(plot_optimal(res, (args.out or Path(".")) / f"{stem}.png"))
     if args.json:
         emit_json(res.to_dict())
@@ -65,7 +78,11 @@ def run_optimize(args) -> int:
         print(res.summary())
         for path in written:
             print(f"wrote {path}")
-    if not optimal:  # exit 1, why on stderr, and no file
+    if res.status == "unverified":  # exit 0, and what was not checked on stderr
+        skipped = [what for what, done in (("not refined (--no-refine)", args.refine),
+                                           ("not re-simulated (--no-verify)", args.verify)) if not done]
+        say(f"winchocp: not verified: {', '.join(skipped)}")
+    elif not usable:  # exit 1, why on stderr, and no file
         say(f"winchocp: not optimal ({res.status}): {' '.join((res.message or 'see the summary').split())}; "
             "nothing written")
         return 1

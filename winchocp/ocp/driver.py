@@ -72,6 +72,7 @@ from .arcs import CONTROL_KINDS
 from .output import optimal_result
 from .problem import Problem, build_problem
 from .refine import MAX_INTERVALS, MAX_REFINEMENTS, PATH_TOL, STATE_TOL, objective_tol, refine as refine_meshes, verified
+from .sensitivity import optimum_sensitivities, sensitivity_units
 from .solves import (WARM, SolveLog, check_final_time, first_solve, structured_solve, warm_structured_solve,
                      with_default_final_time)
 from .verify import verify
@@ -88,7 +89,7 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
              tol: float | None = None, state_tol: float = STATE_TOL, path_tol: float = PATH_TOL,
              refine: bool = True, max_refinements: int = MAX_REFINEMENTS,
              verify_result: bool = True, control: str = "constant",
-             max_intervals: int = MAX_INTERVALS):
+             max_intervals: int = MAX_INTERVALS, sensitivities: bool = False):
     """Solve an optimal hoisting problem; return :class:`~winchocp.results.OptimalResult`.
 
     ``case``: a registered model's name or alias.  ``objective``: ``time`` (min T),
@@ -124,6 +125,11 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     ``verify_result=False`` skips the re-simulation.  A fixed ``T`` is first checked against
     the minimum time.
 
+    ``status`` is ``optimal`` only where refined *and* re-simulated within the tolerances,
+    ``unverified`` where a check was skipped and none failed (:func:`result_status`).
+    ``sensitivities=True``: d(optimum)/d(parameter) for every parameter, in the result's
+    ``sensitivities``, by the envelope theorem on the final NLP (:mod:`~winchocp.ocp.sensitivity`).
+
     Every NLP is built once per case, option set and mesh and kept: a later call restarts
     IPOPT from its last solution when the numbers changed by less than 10 % (a re-solve), so
     its answer agrees with a fresh process's within the tolerances above, not bit for bit;
@@ -139,6 +145,7 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     (max_refinements, max_intervals, intervals, degree, tol, state_tol, path_tol, refine, verify_result,
      control, objective) = _checked_settings(max_refinements, max_intervals, intervals, degree, tol, state_tol,
                                              path_tol, refine, verify_result, control, objective)
+    sensitivities = checks.flag("sensitivities", sensitivities)
     pr = build_problem(case, objective, params, bounds)
     if pr.objective != "time" and pr.T is None:   # the model declares no default final time
         pr = with_default_final_time(pr, intervals, degree)
@@ -150,16 +157,55 @@ def optimize(case, objective: str = "time", params: Mapping[str, Any] | None = N
     if refine and best[1].success:
         best, ver, converged, refinements = refine_meshes(pr, best, degree, tol, state_tol, path_tol,
                                                           max_refinements, max_intervals, verify_result, log)
-    tr_f, sol_f, _ = best
+    return _result(OptimalResult, pr, best, ver, converged, refinements, degree, tol, state_tol, path_tol,
+                   refine, verify_result, sensitivities, log, t_start)
+
+
+def _result(cls, pr: Problem, best: tuple, ver, converged: bool, refinements: int, degree: int, tol,
+            state_tol: float, path_tol: float, refine: bool, verify_result: bool, sensitivities: bool,
+            log: SolveLog, t_start: float):
+    """The result of class ``cls`` from the final (transcription, solution, fractions)
+    ``best``: the remaining re-simulation, the status, the sensitivities if asked for."""
+    tr_f, sol_f, fracs_f = best
     if not sol_f.success:
         log.message = (f"the first solve failed ({sol_f.status}): the result is IPOPT's last "
                        "iterate, not a solution. " + log.message)
         converged = False
-    ver, converged = _final_verification(pr, sol_f, ver, converged, verify_result, state_tol, path_tol, log)
+    ver, passed = _final_verification(pr, sol_f, ver, converged, verify_result, state_tol, path_tol, log)
     tolerances = _tolerances(tol, sol_f, refine, verify_result, state_tol, path_tol, log)
+    status = result_status(sol_f.status, passed, refine, verify_result)
+    derivatives = _sensitivities(pr, tr_f, sol_f, fracs_f, log) if sensitivities else None
     wall = time.perf_counter() - t_start
-    return optimal_result(OptimalResult, pr, tr_f, sol_f, degree, refinements, log.iterations, wall,
-                          log.solve_s, ver, converged, tolerances, log.history, log.message.strip())
+    return optimal_result(cls, pr, tr_f, sol_f, degree, refinements, log.iterations, wall,
+                          log.solve_s, ver, status, passed and refine, tolerances, log.history,
+                          log.message.strip(), derivatives)
+
+
+def _sensitivities(pr: Problem, tr, sol, fracs, log: SolveLog) -> tuple[dict, dict]:
+    """The sensitivities of the optimum ``sol`` and their units, from its polished
+    multipliers (the polish is a solve of the history, ``polish``); where the polish fails,
+    from ``sol``'s own, said in the message."""
+    polished = tr.polish(pr.prob(), fracs, sol) if sol.success else None
+    if polished is not None:
+        log.record("polish", tr.arcs, polished)
+    elif sol.success:
+        log.message += ("the sensitivities are from IPOPT's multipliers at its barrier floor mu = 1e-11 "
+                        "(their polish failed). ")
+    else:
+        log.message += "no sensitivities (NaN): the final solve failed. "
+    return optimum_sensitivities(pr, tr, polished or sol, fracs), sensitivity_units(pr)
+
+
+def result_status(ipopt_status: str, passed: bool, refine: bool, verify_result: bool) -> str:
+    """The ``status`` of a result: ``optimal`` where IPOPT succeeded on the final mesh, the
+    mesh was refined until the objective met its tolerance and the IDAS re-simulation met
+    ``state_tol`` and ``path_tol``; ``unverified`` where nothing that was checked failed
+    but one of the two was not asked for (``refine=False``, ``verify_result=False``);
+    IPOPT's status where a check failed (``Solve_Succeeded`` when IPOPT converged but a
+    tolerance was missed) or IPOPT itself did not succeed."""
+    if ipopt_status != "Solve_Succeeded" or not passed:
+        return ipopt_status
+    return "optimal" if refine and verify_result else "unverified"
 
 
 def _checked_settings(max_refinements, max_intervals, intervals, degree, tol, state_tol, path_tol, refine,

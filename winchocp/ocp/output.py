@@ -16,13 +16,14 @@ from .structure import interval_labels
 # ---------------------------------------------------------------------------------------
 # the result
 # ---------------------------------------------------------------------------------------
-def optimal_result(cls, pr, tr, sol, degree, refinements, iterations, wall, ipopt_s, ver, converged,
-                   tols, history, message):
+def optimal_result(cls, pr, tr, sol, degree, refinements, iterations, wall, ipopt_s, ver, status, converged,
+                   tols, history, message, derivatives=None):
     """The result of class ``cls`` (:class:`~winchocp.results.OptimalResult`) of problem
     ``pr`` from the solution ``sol`` of transcription ``tr``, with what the stages of
     :func:`winchocp.optimize` report: the mesh refinements, IPOPT's iterations and time
-    (``ipopt_s``, s) and the wall time (s), the verification ``ver``, whether it converged,
-    the tolerances met, the history and the message."""
+    (``ipopt_s``, s) and the wall time (s), the verification ``ver``, the status, whether it
+    converged, the tolerances met, the history, the message and, where they were asked for,
+    the sensitivities of the optimum with their units (two mappings, or None)."""
     from ..results import MeshInfo, Verification
 
     tau = tr.tau
@@ -42,7 +43,6 @@ def optimal_result(cls, pr, tr, sol, degree, refinements, iterations, wall, ipop
     switching = [float(arcs[i][3]) for i in range(len(arcs) - 1) if arcs[i][0] != arcs[i + 1][0]]
     switching = tuple(sorted(switching + _bound_exits(pr, sol, degree)))
     mode_sw = tuple(float(arcs[i][3]) for i in range(len(arcs) - 1) if arcs[i][1] != arcs[i + 1][1])
-    status = "optimal" if sol.status == "Solve_Succeeded" and converged else sol.status
     total = int(sum(a.arc.intervals for a in sol.arcs))
     first = next((h.get("first_intervals", h["intervals"]) for h in history
                   if h["stage"] in ("uniform", "warm restart")), total)
@@ -60,13 +60,15 @@ def optimal_result(cls, pr, tr, sol, degree, refinements, iterations, wall, ipop
                                 max_path_violation=float(ver["max_path_violation"]),
                                 message=str(ver.get("failure", "")))
     sampler = _Sampler(pr, sol, tau, pr.bound_torque(sol))
+    sensitivities, units = derivatives if derivatives is not None else ({}, {})
     return cls(case=pr.case, objective=pr.objective, status=status, T=float(sol.T),
                objective_value=float(sol.objective), iterations=int(iterations),
                solve_s=float(wall), ipopt_s=float(ipopt_s), switching_times=switching, mesh=mesh,
                verification=verification, params=params, options=dict(pr.options),
                t=t, x=x, v=v, S=S, M=M, omega=outs["omega"], r=outs["r"], taut=outs["taut"],
                mode=mode, arcs=tuple(arcs), mode_switch_times=mode_sw, converged=bool(converged),
-               tolerances=tols, history=tuple(history), message=message, _sampler=sampler)
+               tolerances=tols, history=tuple(history), message=message, sensitivities=sensitivities,
+               sensitivity_units=units, _sampler=sampler)
 
 
 def _bang_sign(pair: tuple[str, str]) -> float:

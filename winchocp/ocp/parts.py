@@ -206,6 +206,9 @@ class Solution:
     lam_g: np.ndarray
     lam_x: np.ndarray
     peak: float | None = None
+    #: CasADi's multipliers of the NLP parameters: minus the gradient of the Lagrangian
+    #: f + lam_g^T g in p at the solution (:mod:`winchocp.ocp.sensitivity`)
+    lam_p: np.ndarray | None = None
 
     @property
     def T(self) -> float:

@@ -115,7 +115,9 @@ def default_T(case: str) -> float | None:
 class Problem:
     """A checked optimal-control request (:func:`build_problem`): the model, parameter
     values and options, the bounds (N m, N/kg, m/s, N m/s), the target (m), the final time
-    (s; None for ``time``), the mode of each phase and the holding torque at x0 (N m)."""
+    (s; None for ``time``), the mode of each phase and the holding torque at x0 (N m);
+    ``target_follows_l``: no target was given, so the target is the rope length l (the
+    whole rope is hoisted, whatever l)."""
 
     case: str
     model: Any
@@ -131,6 +133,7 @@ class Problem:
     dM_max: float | None
     modes: tuple
     M_hold: float
+    target_follows_l: bool = False
 
     @property
     def F(self):
@@ -414,4 +417,4 @@ def build_problem(case, objective: str, params, bounds) -> Problem:
     return Problem(case=model.name, model=model, objective=objective, values=values,
                    options=options, option_key=model.option_key(options), Mmax=Mmax, T=T,
                    target=target, margin=margin, v_max=v_max, dM_max=dM_max, modes=tuple(modes),
-                   M_hold=M_hold)
+                   M_hold=M_hold, target_follows_l="target" not in ocp)

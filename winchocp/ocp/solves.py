@@ -277,7 +277,7 @@ def min_time(pr: Problem, intervals: int, degree: int, refine: bool = True) -> f
     res = optimize(pr.case, "time", params=pr.model_params(target=pr.target, Mmax=pr.Mmax,
                                                             taut_margin=pr.margin, **extra),
                    intervals=intervals, degree=degree, verify_result=False, refine=refine)
-    return res.T if res.status == "optimal" else None
+    return res.T if res.status == "unverified" else None   # refined, not re-simulated: nothing failed
 
 
 def check_final_time(pr: Problem, intervals: int, degree: int) -> None:

@@ -35,6 +35,7 @@ bound given at solve time (:mod:`winchocp.ocp.bounds`), so one :class:`Transcrip
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import Any, Mapping, Sequence
 
 import casadi as ca
@@ -90,6 +91,26 @@ WARM_OPTIONS = {
     "ipopt.mu_init": 1e-4,
 }
 
+#: IPOPT options of the polish of a solution (:meth:`Transcription.polish`): a warm start from
+#: its primal-dual point, hardly pushed off its active bounds, with the barrier parameter
+#: driven from 1e-12 to 1e-16 -- below IPOPT's floor mu_min = 1e-11 of the solves, where the
+#: barrier terms of the bounds next to active ones still carry part of the multipliers (at
+#: the end of case 1's ``effort`` hoist the bounds x <= l take 1.4e-4 of the target's
+#: multiplier; polished, the envelope derivatives agree with those of a solve at tol 1e-14 to
+#: 3e-9).  It takes 3-5 iterations.
+POLISH_OPTIONS = {
+    "ipopt.warm_start_init_point": "yes",
+    "ipopt.warm_start_bound_push": 1e-12,
+    "ipopt.warm_start_bound_frac": 1e-12,
+    "ipopt.warm_start_slack_bound_push": 1e-12,
+    "ipopt.warm_start_slack_bound_frac": 1e-12,
+    "ipopt.warm_start_mult_bound_push": 1e-12,
+    "ipopt.mu_init": 1e-12,
+    "ipopt.mu_min": 1e-16,
+    "ipopt.tol": 1e-13,
+    "ipopt.acceptable_tol": 1e-11,
+    "ipopt.acceptable_iter": 3,
+}
 
 
 #: outputs of :func:`~winchocp.ocp.parts.interval_function` that are equations on every arc
@@ -245,6 +266,7 @@ class Transcription:
         self.solver = ca.nlpsol(f"ocp_{self.case}_{self.objective}", "ipopt", nlp,
                                 dict(self._solver_opts, **WARM_OPTIONS))
         self._cold_solver = None
+        self._polish_solver = None
 
     @property
     def cold_solver(self):
@@ -307,6 +329,7 @@ class Transcription:
         w = np.asarray(res["x"]).ravel()
         lam_g = np.asarray(res["lam_g"]).ravel()
         lam_x = np.asarray(res["lam_x"]).ravel()
+        lam_p = np.asarray(res["lam_p"]).ravel()
         arcs = self.unpack(w, fracs, prob)
         f = float(res["f"]) * prob["obj_scale"]
         if self.objective == "time":
@@ -314,11 +337,32 @@ class Transcription:
         out = Solution(status=stats.get("return_status", "unknown"),
                        success=bool(stats.get("success", False)),
                        iterations=iterations, solve_s=solve_s,
-                       objective=f, arcs=arcs, w=w, lam_g=lam_g, lam_x=lam_x,
+                       objective=f, arcs=arcs, w=w, lam_g=lam_g, lam_x=lam_x, lam_p=lam_p,
                        peak=float(w[self.W.slice("peak")][0]) if self.objective == "peak" else None)
         if out.success:
             self.memory.remember(prob, fracs, out)
         return out
+
+    def polish(self, prob: Mapping[str, Any], fracs: Sequence[np.ndarray], sol: Solution) -> Solution | None:
+        """``sol`` (a solution of this NLP for ``prob`` on ``fracs``) re-solved from its
+        primal-dual point with :data:`POLISH_OPTIONS`, for its multipliers: the unknowns,
+        multipliers, status, iterations and time (s) are the polished ones, the objective
+        and arcs ``sol``'s; None where IPOPT does not succeed.  Not remembered for restarts
+        (a repeated call still returns ``sol`` itself)."""
+        if self._polish_solver is None:
+            self._polish_solver = ca.nlpsol(f"ocp_{self.case}_{self.objective}_polish", "ipopt", self._nlp,
+                                            dict(self._solver_opts, **POLISH_OPTIONS))
+        lbw, ubw, lbg, ubg = self.bounds(prob)
+        t_s = time.perf_counter()
+        res = _call_quietly(self._polish_solver, x0=np.clip(sol.w, lbw, ubw), lam_x0=sol.lam_x, lam_g0=sol.lam_g,
+                            p=self.parameters(prob, fracs), lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
+        stats = self._polish_solver.stats()
+        if not stats.get("success", False):
+            return None
+        vec = {name: np.asarray(res[name]).ravel() for name in ("x", "lam_g", "lam_x", "lam_p")}
+        return replace(sol, status=stats.get("return_status", "unknown"), iterations=int(stats.get("iter_count", 0)),
+                       solve_s=time.perf_counter() - t_s, w=vec["x"], lam_g=vec["lam_g"], lam_x=vec["lam_x"],
+                       lam_p=vec["lam_p"])
 
 
 def _call_quietly(solver: ca.Function, **args) -> dict:

@@ -18,6 +18,9 @@ JSON_FIELDS = ("case", "objective", "status", "T", "objective_value", "iteration
                "converged", "message", "mode_switch_times",
                # every parameter and option value used, as `simulate --json` gives them
                "params", "options")
+#: the key :meth:`OptimalResult.to_dict` adds after :data:`JSON_FIELDS` where the
+#: sensitivities of the optimum were asked for (``optimize(..., sensitivities=True)``)
+SENSITIVITY_FIELD = "sensitivities"
 
 
 @dataclass(frozen=True)
@@ -63,12 +66,16 @@ class OptimalResult(Result):
     """An optimal torque profile and its trajectory.
 
     ``T`` (s) is the final time, ``objective_value`` the optimum (s for ``time``,
-    N^2 m^2 s for ``effort``, N m for ``peak``).  ``status`` is ``optimal`` when IPOPT
-    converged on the final mesh and the result meets the stated tolerances (``tolerances``:
-    the objective's error estimate, the re-simulation's state errors and path violation),
-    else IPOPT's return status -- ``Solve_Succeeded`` where IPOPT converged but a tolerance
-    was not met; ``converged`` tells whether the tolerances were met, ``message`` says why not,
-    and :attr:`success` whether ``status`` is ``optimal``.
+    N^2 m^2 s for ``effort``, N m for ``peak``).  ``status`` is ``optimal`` when the optimum
+    is verified: IPOPT converged on the final mesh, the mesh was refined until the
+    objective's error estimate met its tolerance, and the IDAS re-simulation met the state
+    and path tolerances (``tolerances`` lists those the result was held to).  It is
+    ``unverified`` when nothing that was checked failed but the refinement or the
+    re-simulation was not asked for (``refine=False``, ``verify_result=False``), and IPOPT's
+    return status otherwise -- ``Solve_Succeeded`` where IPOPT converged but a tolerance was
+    not met.  ``converged`` tells whether the mesh was refined to the objective's tolerance
+    and every check asked for passed (so False with ``refine=False``); ``message`` says what
+    failed or was not checked, and :attr:`success` whether ``status`` is ``optimal``.
     ``iterations`` counts the IPOPT iterations of all solves, ``solve_s`` is the wall time of
     the whole call (guess simulation, NLP builds, solves, refinement, verification) and
     ``ipopt_s`` the part spent in IPOPT; ``history`` lists every solve.
@@ -90,7 +97,15 @@ class OptimalResult(Result):
     re-simulation of the optimal control from the initial state: ``x_error``
     = ``|x(T) - target|`` (m), ``v_error`` = ``|v(T)|`` (m/s), ``max_path_violation`` (largest
     violation of S/ms >= taut_margin in N/kg, ``|M| <= Mmax`` in N m and, if set, ``|v| <= v_max``
-    in m/s, on a fine grid).  The arrays cannot be written; ``params``, ``options``,
+    in m/s, on a fine grid).
+
+    ``sensitivities`` (empty unless ``optimize(..., sensitivities=True)``): the derivative of
+    the optimal objective (T* for ``time``, J* for ``effort``, the peak for ``peak``) in every
+    parameter of the case (the torque aside) and every problem parameter that is set
+    (``Mmax``, ``target``, ``taut_margin``; ``T`` of ``effort`` and ``peak``; ``v_max``,
+    ``dM_max`` when given), by name, in ``sensitivity_units`` (``s per N m``, ...): every other
+    number held, except that a target not given is l and moves with it.  NaN where the
+    final solve failed.  The arrays cannot be written; ``params``, ``options``,
     ``tolerances`` and the entries of ``history`` (with what they nest) are read-only
     mappings (:class:`~winchocp.results.ReadOnlyDict`), their lists tuples.
     """
@@ -123,6 +138,8 @@ class OptimalResult(Result):
     tolerances: Mapping[str, float] = field(default_factory=ReadOnlyDict)
     history: tuple[Mapping[str, Any], ...] = ()
     message: str = ""
+    sensitivities: Mapping[str, float] = field(default_factory=ReadOnlyDict)
+    sensitivity_units: Mapping[str, str] = field(default_factory=ReadOnlyDict)
     _sampler: Any = field(default=None, repr=False, compare=False)
 
     @property
@@ -157,8 +174,11 @@ class OptimalResult(Result):
 
     # -- serialisation ------------------------------------------------------------------------
     def to_dict(self, trajectory: bool = False) -> dict:
-        """The JSON fields of the CLI; ``trajectory=True`` adds the grid arrays and arcs."""
+        """The JSON fields of the CLI (:data:`JSON_FIELDS`, then ``sensitivities`` where they
+        were asked for); ``trajectory=True`` adds the grid arrays and arcs."""
         out = {name: jsonable(getattr(self, name)) for name in JSON_FIELDS}
+        if self.sensitivities:
+            out[SENSITIVITY_FIELD] = jsonable(self.sensitivities)
         if trajectory:
             for name in ("t", "x", "v", "S", "M", "omega", "r", "taut", "mode"):
                 out[name] = jsonable(getattr(self, name))
@@ -176,7 +196,7 @@ class OptimalResult(Result):
         sw = ", ".join(f"{s:.9g}" for s in self.switching_times) or "none"
         lines = [
             f"case {self.case}, objective {self.objective}: {self.status}"
-            + ("" if self.converged else " (mesh tolerance not met)"),
+            + ("" if self.converged or self.status == "unverified" else " (tolerances not met)"),
             f"  T = {self.T:.10g} s, objective = {self.objective_value:.10g}",
             f"  switching times: {sw}",
             "  arcs: " + ", ".join(f"{k}[{a:.6g}, {b:.6g}]" for k, _m, a, b, _n in self.arcs),
@@ -190,4 +210,13 @@ class OptimalResult(Result):
         ]
         if self.message:
             lines.append("  " + self.message)
-        return "\n".join(lines)
+        return "\n".join(lines + self.sensitivity_lines())
+
+    def sensitivity_lines(self) -> list[str]:
+        """One line per sensitivity of the optimum (none where they were not asked for)."""
+        if not self.sensitivities:
+            return []
+        width = max(len(name) for name in self.sensitivities)
+        symbol = {"time": "T*", "effort": "J*", "peak": "peak"}.get(self.objective, "objective")
+        return [f"  d{symbol}/d{name:{width}s} = {value: .9e} {self.sensitivity_units.get(name, '')}".rstrip()
+                for name, value in self.sensitivities.items()]
