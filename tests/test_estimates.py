@@ -9,7 +9,8 @@ import math
 import pytest
 
 from winchocp import ParameterError, simulate, simulate_many
-from winchocp.simulation.estimates import supported_digits, with_errors
+from winchocp.simulation import supported_digits
+from winchocp.simulation.estimates import with_errors
 
 
 def test_estimate_of_an_ill_conditioned_time_is_its_error():

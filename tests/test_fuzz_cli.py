@@ -338,7 +338,7 @@ def _stand_in_simulate(errors: list):
             pass
         grid = np.linspace(0.0, 1.0, 5)
         return SimpleNamespace(t=grid, x=grid, v=grid, mode=0 * grid, work=grid, extra=_AnySeries(), events=[],
-                               status="t_end", t_final=1.0)
+                               status="t_end", t_final=1.0, t_final_error=None)
     return simulate
 
 

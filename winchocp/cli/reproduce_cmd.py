@@ -93,7 +93,7 @@ def _table(rows: list[dict], optimal: list[dict]) -> str:
     """The key numbers as text: one section for the simulations, one for the optima (each
     only if it has rows; the status column as wide as its longest entry).  Simulated times
     show the decimals their error estimate supports."""
-    from ..simulation.estimates import supported_digits
+    from ..simulation import supported_digits
 
     def sim(r, w):
         ev = ", ".join(f"{e['name']} {supported_digits(e['t'], e['t_error'], 6)}" for e in r["events"])
