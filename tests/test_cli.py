@@ -72,7 +72,7 @@ def test_simulate_json_schema(capsys, case, method):
     assert rep["events"][-1]["name"] == "fully_wound"
     assert rep["events"][-1]["t"] == rep["t_final"]
     assert 0 <= rep["max_alg_residual"] < 1e-8
-    if case == "ex1":
+    if case in ("ex1", "ex3"):  # the cases whose work of M alone balances their energy
         assert isinstance(rep["energy_balance_error"], float) and rep["energy_balance_error"] < 1e-3
     else:
         assert rep["energy_balance_error"] is None
@@ -111,13 +111,13 @@ def test_set_reaches_the_simulation(capsys):
     assert rc == 0, err
     rep = json.loads(out)
     assert rep["params"]["M"] == 52.0 and rep["params"]["gr"] == 0.03
-    assert rep["options"] == {"bending": False, "inertia": "annulus"}
+    assert rep["options"] == {"bending": False, "inertia": "annulus", "kinematics": "exact"}
     tr = simulate("ex3", {"M": 52, "bending": False, "inertia": "annulus", "gr": 0.03})
     assert rep["t_final"] == tr.t_final
 
     rc, out, _ = run(capsys, "simulate", "ex1", "--set", "differentiate_inertia=true", "--json")
     rep = json.loads(out)
-    assert rc == 0 and rep["options"] == {"differentiate_inertia": True}
+    assert rc == 0 and rep["options"] == {"differentiate_inertia": True, "wound_gravity": False}
     assert rep["energy_balance_error"] > 1.0  # the mistaken equation breaks the energy balance
 
 
@@ -536,7 +536,7 @@ def test_optimize_json_names_every_value_used(capsys):
     rc, out, _ = run(capsys, "optimize", "ex1", "--intervals", "20", "--json")
     data = strict_json(out)
     assert data["params"]["Mmax"] == 80.0 and data["params"]["m"] == 20.0
-    assert data["options"] == {"differentiate_inertia": False}
+    assert data["options"] == {"differentiate_inertia": False, "wound_gravity": False}
 
 
 def test_method_name_is_case_insensitive_like_case_names(capsys):

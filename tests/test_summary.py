@@ -39,7 +39,7 @@ SETS = {
             {"x0": 10.0, "v0": -5.0, "M": -20.0}, {"M": 1e300}, {"g": 1e150}, {"Mb": 5.0, "M": 70.0}],
     "ex2": [{}, {"flux": "pickup"}, {"M": 30.0, "x0": 60.0}, {"flux": "pickup", "M": 30.0, "x0": 60.0},
             {"M": 30.0, "x0": 55.0, "v0": 4.0}, {"M": 1e300}],
-    "ex3": [{}, {"bending": False}, {"inertia": "annulus", "gr": 0.044}, {"inertia": "paper-components"},
+    "ex3": [{}, {"bending": True}, {"kinematics": "paper", "gr": 0.044}, {"inertia": "paper-components"},
             {"M": 1e300}, {"M": 20.0}],
     "ex4": [{"M": 40.25}, {"M": 40.254}, {"M": 41.0, "alpha": 0.05}, {"M": 1e300}, {"M": 0.0}],
 }
