@@ -132,9 +132,8 @@ class Case:
                 "paper-components": (rho * (r**2 - r0**2) + rho * x * gr / math.pi) / 2,
                 "annulus": rho * r**2 + 0.0 * x,
             }[self.o["inertia"]]
-            # the v^2 terms of rope arriving at r(x) vanish at x = l (no more rope arrives)
-            c = np.where(x < l, (J_x - rho * r**2) / (2 * r), 0.0)
-            gain = np.where(x < l, J * r_x / r**2, 0.0)
+            c = (J_x - rho * r**2) / (2 * r)  # the v^2 terms of rope arriving at r(x)
+            gain = J * r_x / r**2
             return ((M - r * ms * g - b * r_xx * v**2 + gain * v**2 - c * v**2)
                     / (J / r + b * r_x + r * ms))
         # ex4: J eps + dJ omega = M - r S,  eps = (a r - 2 r alpha omega)/r^2  (r'' = 0)

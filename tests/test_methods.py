@@ -246,7 +246,7 @@ def test_a_nested_capture_keeps_the_messages_of_the_outer_one():
 
 
 def test_sundials_messages_reach_a_failed_simulation():
-    tr = winchocp.simulate("ex1", {"M": 1e300}, method="cvodes", raise_on_failure=False)
+    tr = winchocp.simulate("ex1", {"M": 1e30}, method="idas", raise_on_failure=False)
     assert tr.status == "failed" and "SUNDIALS:" in tr.message and not math.isnan(tr.t_final)
 
 

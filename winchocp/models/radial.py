@@ -72,13 +72,10 @@ class Radial(Model):
         if options["kinematics"] == "paper":
             drum = J * s.a / r + bending - (p["M"] - r * s.S)
         else:
-            # the v^2 terms come from rope arriving at r(x); at x = l (and in the simulator's
-            # continuation past it, which sees x = l) no more rope arrives: they vanish there
-            arriving = ca.if_else(s.x < p["l"], 1, 0)
-            eps = s.a / r - arriving * s.v**2 * r_x / r**2
+            # the v^2 terms come from rope arriving at r(x)
+            eps = s.a / r - s.v**2 * r_x / r**2
             J_x = ca.jacobian(J, s.x)
-            drum = (J * eps + arriving * (J_x - rho * r**2) * s.v**2 / (2 * r) + bending
-                    - (p["M"] - r * s.S))
+            drum = J * eps + (J_x - rho * r**2) * s.v**2 / (2 * r) + bending - (p["M"] - r * s.S)
         omega = s.v / r
         return Physics(ms=ms, mb=mb, r=r, omega=omega, drum=drum,
                        kinetic=0.5 * J * omega**2 + 0.5 * ms * s.v**2,

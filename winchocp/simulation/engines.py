@@ -187,7 +187,7 @@ def stacked_integrator(dae: DAE, method: Method, rtol: float, atol: float, n: in
 
 
 def _stacked_spec(dae: DAE, method: Method, size: int) -> dict:
-    spec = stretch_spec(dae, method)
+    spec = stretch_spec(dae, method, coast=True)
     algebraic = method.algebraic
     ins = [spec["t"], spec["x"]] + ([spec["z"]] if algebraic else []) + [spec["p"]]
     outs = [spec["ode"]] + ([spec["alg"]] if algebraic else [])

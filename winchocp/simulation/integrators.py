@@ -29,6 +29,11 @@ _MAP_CACHE = BoundedCache("mapped integrators", 32, on_evict=lambda entry: forge
 #: ``|S|`` (N) beyond which IDAS is not called: squares of such values overflow, and IDACalcIC
 #: does not return on such input (case 1 with g ~ 1e150)
 _OVERFLOW = 1e100
+#: the largest speed (m/s) the stretch equations see: far above any hoist's (a rope at
+#: 10 km/s), a bound only for the continuation past a terminal event
+V_MAX = 1e4
+#: the length, as a fraction of the rope's, over which the continuation past a bound coasts
+CONTINUATION = 0.05
 
 
 def integrator(dae: DAE, method: str | Method, rtol: float, atol: float, n: int) -> ca.Function:
@@ -42,7 +47,7 @@ def integrator(dae: DAE, method: str | Method, rtol: float, atol: float, n: int)
                                n, rtol, atol, key=id(dae), owner=dae)
 
 
-def stretch_spec(dae: DAE, method: Method) -> dict:
+def stretch_spec(dae: DAE, method: Method, coast: bool = False) -> dict:
     """The problem dict of one stretch in the scaled time tau, with the work W as a state."""
     t_start, span, tau = ca.SX.sym("t_start"), ca.SX.sym("span"), ca.SX.sym("tau")
     base = method.spec(dae)
@@ -51,16 +56,24 @@ def stretch_spec(dae: DAE, method: Method) -> dict:
         power = ca.substitute(power, dae.S, dae.S_explicit)
     # Past a terminal event (x > l or x < 0) the stretch goes on to its end before the
     # event is seen, and the equations turn singular there (negative hanging mass).  The
-    # physics is therefore evaluated at x clamped to [0, l]: identical inside the rope's
-    # range, a harmless continuation outside it.
+    # physics is therefore evaluated at x clamped to [0, l] (and |v| <= V_MAX): identical
+    # inside the rope's range, a harmless continuation outside it.  Past the bound, the part
+    # of the acceleration that depends on v fades out over CONTINUATION * l (where it grows
+    # with v^2, case 3 with exact kinematics, the run would otherwise run away), the factor
+    # being 1 with zero slope at the bound; with ``coast`` (the stacked engine's equations)
+    # all of it fades, so that a run crossing a bound inside a stack adds neither a jump nor
+    # a runaway to the stack's equations.
     length = dae.p[dae.p_names.index("l")]
-    inside = ca.vertcat(ca.fmin(ca.fmax(dae.x[0], 0), length), dae.x[1])
+    bounded = ca.fmin(ca.fmax(dae.x[0], 0), length)
+    fade = 1 / (1 + ((dae.x[0] - bounded) / (CONTINUATION * length))**2)
     old = ca.vertcat(dae.t, dae.x)
-    new = ca.vertcat(t_start + span * tau, inside)
+    t = t_start + span * tau
+    new = ca.vertcat(t, bounded, ca.fmin(ca.fmax(dae.x[1], -V_MAX), V_MAX))
+    acc = ca.substitute(base["ode"][1], old, new)
+    rest = 0 if coast else ca.substitute(base["ode"][1], old, ca.vertcat(t, bounded, 0))
     work = ca.SX.sym("W")
     spec = {"t": tau, "x": ca.vertcat(dae.x, work), "p": ca.vertcat(dae.p, t_start, span),
-            "ode": span * ca.vertcat(dae.x[1], ca.substitute(base["ode"][1], old, new),
-                                     ca.substitute(power, old, new))}
+            "ode": span * ca.vertcat(dae.x[1], fade * acc + (1 - fade) * rest, ca.substitute(power, old, new))}
     if method.algebraic:
         spec["z"] = dae.z
         spec["alg"] = ca.substitute(base["alg"], old, new)
