@@ -1,445 +1,517 @@
-"""Benchmark of ``winchocp.optimize`` against rockit and plain CasADi Opti (issue 4).
+"""Work-precision benchmark of ``winchocp.optimize`` against CasADi Opti and rockit (issue 16).
 
-Case 1, ``time`` and ``effort`` (T = 8 s), Mmax = 80, 100 Radau IIA intervals of degree 3,
-piecewise-constant torque, S algebraic, S/ms >= 0 -- the same NLP written three ways:
+Problems (paper data, Mmax = 80 N m, taut margin 0): case 1 ``time``, case 1 ``effort`` at
+T = 15 s, case 3 ``time``, case 4 ``time``.  References: shooting on the known arc structure,
+independent of winchocp's optimal-control code (:mod:`ocp_references`, ~1e-12 relative).
 
-- winchocp: the uniform NLP of :mod:`winchocp.ocp.transcription` (cached, parameters and bounds
-  as NLP inputs; first answer = ``optimize(refine=False)``) and the full
-  :func:`~winchocp.optimize.optimize` (structure detection, switching times, refinement,
-  IDAS verification), for ``effort`` also with ``control="linear"``, and
-  ``optimize(control="linear", refine=False, verify_result=False)``: Opti's work (one
-  uniform solve of 100 intervals, no re-simulation) with a piecewise-linear torque;
-- rockit 0.6.7 ``DirectCollocation(N=100, degree=3, scheme="radau")`` (optional dependency
-  ``rockit-meco``; the initial guess is given as expressions of ``ocp.t``);
-- CasADi ``Opti`` with the collocation equations written by hand.
+Tools, each swept over its accuracy knob from cheap to expensive:
 
-All three take the DAE functions from ``winchocp.models`` (the same equations).  Reported:
-time to the first answer (build + solve), re-solve time after a parameter change (Mmax 80 ->
-78, always started from the Mmax = 80 solution: Opti from its primal values, the winchocp
-NLP from its primal-dual solution, optimize() from its cached NLPs' last solutions after a
-call with Mmax = 80; rockit as its solve() does), and the optimum each reaches against the
-independent reference (the analytic two-arc optimum; Pontryagin's conditions of the
-linear-quadratic effort problem), also after the re-solve.  Then what
-``optimize(intervals=n, refine=False)`` costs from 50 to 800 intervals.
+- ``winchocp``: ``optimize(case, objective, tol=tol, max_intervals=25000)`` (the full method:
+  structure, switching times, refinement, IDAS verification), tol from 1e-2 down to 1e-11;
+  for ``effort`` also ``control="linear"`` (its piecewise-linear interior torque);
+- ``Opti``: CasADi ``Opti`` with ``expand=True`` (IPOPT), Radau IIA direct collocation of
+  degree 3 on N uniform intervals, written here (vectorised with ``Function.map``) on the
+  package's DAE functions ``(t, x, z, p) -> ode, alg, taut`` of ``models.DAE`` (the
+  equations of docs/model.md; S algebraic, piecewise-constant torque, S/ms >= 0, 0 <= x <= l);
+- ``rockit``: rockit ``DirectCollocation(N, degree=3, scheme="radau")`` on the same DAE
+  functions, ``expand=True``;
 
-Run: ``python benchmarks/bench_optimize.py [--quick]``.  Writes
-``benchmarks/results/bench_optimize.json`` next to this file.
+N doubling from 10.  A sweep stops at the first setting whose error is below the smallest
+level, or whose first answer takes longer than the cap (``CAP_S``).
+
+For each error level (1e-3 ... 1e-8 relative of T* or J*) a tool's time is that of the
+cheapest setting of its sweep reaching it (chosen knowing the reference: the best case for
+every tool), "not reached" if none within the cap.  Two times: *first answer* (fresh build:
+``winchocp.clear_caches()`` / a new Opti / a new rockit Ocp, then the solve) and *re-solve*
+(the built problem solved again: one solve with Mmax = 78 first, untimed, then the timed
+solve at Mmax = 80 from it, so that every tool really iterates -- winchocp returns an
+identical repeated call from its cache).  Each is the median of ``REPEAT`` measurements
+taken interleaved over the tools (settings whose first answer exceeds ``LONG_S`` once).
+
+Run: ``python benchmarks/bench_optimize.py [--quick]``.  A full run writes
+``benchmarks/results/bench_optimize.{txt,json,png}`` (atomically, together); ``--quick``
+(cap 5 s, one repeat, problems ex1 only) writes nothing.
 """
 from __future__ import annotations
 
 import argparse
+import io
 import json
-import math
 import sys
 import time
+from contextlib import redirect_stdout
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
-from scipy.linalg import expm
-from scipy.optimize import brentq
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
 
-from winchocp.ocp import parts as ocp_parts, transcription as collocation  # noqa: E402
-from winchocp.models import get_model  # noqa: E402
+import winchocp  # noqa: E402
 from winchocp import optimize  # noqa: E402
-from winchocp.fileio import write_atomic  # noqa: E402
+from winchocp.fileio import output_set, write_atomic  # noqa: E402
+from winchocp.models import get_model  # noqa: E402
 
-N = 100
+from ocp_references import references  # noqa: E402
+
+MMAX, MMAX_OTHER = 80.0, 78.0
+T_EFFORT = 15.0
 DEGREE = 3
-REPEAT = 5
-MMAX = 80.0
-T_EFFORT = 8.0
-IPOPT = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
-         "ipopt.max_iter": 1000}
-
-# -- independent references (case 1, eq. 3.6) -----------------------------------------------
-m, Mb, r, l, g = 20.0, 10.0, 0.25, 20.0, 9.81
-ME = m + Mb / 2
-K, ALPHA, BETA = g * (m / l) / ME, 1 / (r * ME), g * m / ME
+LEVELS = (1e-3, 1e-4, 1e-5, 1e-6, 1e-8)
+PROBLEMS = (("ex1", "time"), ("ex1", "effort"), ("ex3", "time"), ("ex4", "time"))
+T_GUESS = {"ex1": 3.4, "ex3": 3.5, "ex4": 2.8}
+CAP_S, REPEAT, LONG_S = 60.0, 3, 10.0
+TOLS = tuple(float(f"{10 ** (-k / 2):.0e}") for k in range(4, 23))       # 1e-2 ... 1e-11
+INTERVALS = tuple(10 * 2 ** k for k in range(13))                          # 10 ... 40960
+IPOPT = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-12,
+         "ipopt.max_iter": 3000, "expand": True}
 
 
-def ref_time(Mmax: float) -> float:
-    c = ALPHA * Mmax - BETA
-    xs = brentq(lambda x: 2 * c * x + K * x**2 - 2 * g * (l - x), 0.0, l, xtol=1e-15)
-    return math.acosh(1 + K * xs / c) / math.sqrt(K) + math.sqrt(2 * c * xs + K * xs**2) / g
+def problem_params(case, objective, Mmax):
+    return {"Mmax": Mmax, **({"T": T_EFFORT} if objective == "effort" else {})}
 
 
-def ref_effort(T: float, Mmax: float = MMAX) -> float:
-    A1 = np.zeros((5, 5))
-    A1[0, 1] = 1; A1[1, 0] = K; A1[1, 4] = ALPHA * Mmax - BETA; A1[2, 3] = -K; A1[3, 2] = -1
-    A2 = A1.copy(); A2[1, 4] = -BETA; A2[1, 3] = -ALPHA**2 / 2
+# -- winchocp ------------------------------------------------------------------------------
+class Winchocp:
+    knob = "tol"
 
-    def shoot(ts):
-        def end(lam):
-            zs = expm(A1 * ts) @ np.array([0, 0, lam[0], lam[1], 1.0])
-            return expm(A2 * (T - ts)) @ zs, zs
-        z0, za, zb = end([0, 0])[0], end([1, 0])[0], end([0, 1])[0]
-        lam = np.linalg.solve(np.column_stack([za[:2] - z0[:2], zb[:2] - z0[:2]]),
-                              np.array([l, 0.0]) - z0[:2])
-        return end(lam)[1]
+    def __init__(self, control="constant"):
+        self.control = control
+        self.name = "winchocp" if control == "constant" else "winchocp linear"
+        self.ladder = TOLS
 
-    grid = np.linspace(0.01, 0.9 * T, 200)
-    vals = [-ALPHA * shoot(t)[3] / 2 - Mmax for t in grid]
-    i = int(np.nonzero(np.diff(np.sign(vals)))[0][0])
-    ts = brentq(lambda t: -ALPHA * shoot(t)[3] / 2 - Mmax, grid[i], grid[i + 1], xtol=1e-15)
-    zs = shoot(ts)
-    xg, wg = np.polynomial.legendre.leggauss(40)
-    J = Mmax**2 * ts
-    edges = np.linspace(ts, T, 41)
-    for a, b in zip(edges[:-1], edges[1:]):
-        for ti, wi in zip((a + b) / 2 + (b - a) / 2 * xg, wg):
-            J += wi * (b - a) / 2 * (ALPHA * (expm(A2 * (ti - ts)) @ zs)[3] / 2) ** 2
-    return J
+    def applies(self, case, objective):
+        return self.control == "constant" or objective == "effort"
 
+    def _call(self, case, objective, tol, Mmax):
+        return optimize(case, objective, params=problem_params(case, objective, Mmax), tol=tol,
+                        max_intervals=25_000, control=self.control)
 
-# -- the DAE as CasADi functions (shared by rockit and Opti) ---------------------------------
-MODEL = get_model("ex1")
-DAE = MODEL.dae({})
-VALUES, _ = MODEL.resolve({})
-P_NUM = MODEL.p_vector(VALUES, 0)
-I_M = list(DAE.p_names).index("M")
-F_ODE = ca.Function("f", [DAE.x, DAE.z, DAE.p], [DAE.ode])
-F_ALG = ca.Function("g", [DAE.x, DAE.z, DAE.p], [DAE.alg])
-F_TAUT = ca.Function("taut", [DAE.x, DAE.z, DAE.p], [DAE.outputs["taut"]])
-
-
-def p_with(M):
-    return ca.vertcat(*[M if i == I_M else P_NUM[i] for i in range(len(P_NUM))])
-
-
-def guess(T0):
-    return dict(x=lambda t: 20.0 * t / T0, v=20.0 / T0, M=60.0)
-
-
-# -- rockit ----------------------------------------------------------------------------------
-def run_rockit(objective: str, changed: float):
-    from rockit import DirectCollocation, FreeTime, Ocp
-
-    t0 = time.perf_counter()
-    T0 = 3.4 if objective == "time" else T_EFFORT
-    if objective == "time":
-        ocp = Ocp(T=FreeTime(T0))
-    else:
-        ocp = Ocp(T=T_EFFORT)
-    x, v, S, M = ocp.state(), ocp.state(), ocp.algebraic(), ocp.control()
-    Mmax = ocp.parameter()
-    X, P = ca.vertcat(x, v), p_with(M)
-    ode = F_ODE(X, S, P)
-    ocp.set_der(x, ode[0])
-    ocp.set_der(v, ode[1])
-    ocp.add_alg(F_ALG(X, S, P))
-    ocp.subject_to(ocp.at_t0(x) == 0)
-    ocp.subject_to(ocp.at_t0(v) == 0)
-    ocp.subject_to(ocp.at_tf(x) == l)
-    ocp.subject_to(ocp.at_tf(v) == 0)
-    ocp.subject_to(-Mmax <= (M <= Mmax))
-    ocp.subject_to(F_TAUT(X, S, P) >= 0)
-    ocp.subject_to(0 <= (x <= l))
-    ocp.add_objective(ocp.T if objective == "time" else ocp.integral(M**2))
-    ocp.set_value(Mmax, MMAX)
-    # rockit 0.6.7: give the guess as expressions of ocp.t (a numpy array fails)
-    ocp.set_initial(x, l * ocp.t / T0)
-    ocp.set_initial(v, l / T0)
-    ocp.set_initial(S, 100.0)
-    ocp.set_initial(M, 60.0)
-    ocp.solver("ipopt", dict(IPOPT, expand=True))
-    ocp.method(DirectCollocation(N=N, degree=DEGREE, scheme="radau"))
-    sol = ocp.solve()
-    first = time.perf_counter() - t0
-    val = sol.value(ocp.objective)
-    ocp.set_value(Mmax, changed)   # re-solve with a changed parameter
-    times = []
-    for _ in range(REPEAT):
+    def first(self, case, objective, tol):
+        winchocp.clear_caches()
         t0 = time.perf_counter()
-        sol2 = ocp.solve()
-        times.append(time.perf_counter() - t0)
-    resolve = float(np.median(times))
-    val2 = sol2.value(ocp.objective)
-    return first, resolve, val, val2
+        res = self._call(case, objective, tol, MMAX)
+        return time.perf_counter() - t0, res.objective_value, res.status
 
-
-# -- plain Opti --------------------------------------------------------------------------------
-def run_opti(objective: str, changed: float):
-    t0 = time.perf_counter()
-    C = ocp_parts.radau(DEGREE)[1]     # derivatives at the Radau points of the Lagrange basis on 0 + Radau points
-    opti = ca.Opti()
-    Mmax, Tfix = opti.parameter(), opti.parameter()
-    X = opti.variable(2, N * DEGREE + 1)
-    S = opti.variable(1, N * DEGREE)
-    U = opti.variable(1, N)
-    T = opti.variable() if objective == "time" else Tfix
-    h = T / N
-    cost = 0
-    for k in range(N):
-        Xk = X[:, k * DEGREE: k * DEGREE + DEGREE + 1]
-        P = p_with(U[k])
-        for j in range(1, DEGREE + 1):
-            xp = ca.mtimes(Xk, C[:, j - 1])
-            xj, Sj = Xk[:, j], S[k * DEGREE + j - 1]
-            opti.subject_to(xp == h * F_ODE(xj, Sj, P))
-            opti.subject_to(F_ALG(xj, Sj, P) == 0)
-            opti.subject_to(F_TAUT(xj, Sj, P) >= 0)
-        cost += h * U[k] ** 2
-    opti.subject_to(X[:, 0] == 0)
-    opti.subject_to(X[0, -1] == l)
-    opti.subject_to(X[1, -1] == 0)
-    opti.subject_to(opti.bounded(-Mmax, U, Mmax))
-    opti.subject_to(opti.bounded(0, X[0, :], l))
-    if objective == "time":
-        opti.subject_to(T >= 0.1)
-    opti.minimize(T if objective == "time" else cost)
-    T0 = 3.4 if objective == "time" else T_EFFORT
-    tt = np.linspace(0, T0, N * DEGREE + 1)
-    opti.set_initial(X, np.vstack([l * tt / T0, np.full_like(tt, l / T0)]))
-    opti.set_initial(S, 100.0)
-    opti.set_initial(U, 60.0)
-    if objective == "time":
-        opti.set_initial(T, T0)
-    opti.set_value(Mmax, MMAX)
-    opti.set_value(Tfix, T_EFFORT)
-    opti.solver("ipopt", dict(IPOPT, expand=True))
-    sol = opti.solve()
-    first = time.perf_counter() - t0
-    val = sol.value(T if objective == "time" else cost)
-    start = sol.value_variables()
-    opti.set_value(Mmax, changed)
-    times = []
-    for _ in range(REPEAT):
-        opti.set_initial(start)
+    def resolve(self, case, objective, tol):
+        self._call(case, objective, tol, MMAX_OTHER)
         t0 = time.perf_counter()
-        sol2 = opti.solve()
-        times.append(time.perf_counter() - t0)
-    resolve = float(np.median(times))
-    val2 = sol2.value(T if objective == "time" else cost)
-    return first, resolve, val, val2
+        res = self._call(case, objective, tol, MMAX)
+        return time.perf_counter() - t0, res.objective_value, res.status
 
 
-# -- winchocp ------------------------------------------------------------------------------------
-def _timed(fn):
-    t0 = time.perf_counter()
-    out = fn()
-    return time.perf_counter() - t0, out
+# -- the DAE functions for Opti and rockit -------------------------------------------------
+class Dae:
+    """The case's DAE as CasADi Functions of (t, x, z, p) and its parameter vector."""
+
+    def __init__(self, case):
+        model = get_model(case)
+        dae = model.dae({})
+        values, _ = model.resolve({})
+        self.p_num = model.p_vector(values, 0)
+        self.i_M = list(dae.p_names).index("M")
+        self.l = float(values["l"])
+        args = [dae.t, dae.x, dae.z, dae.p]
+        self.ode = ca.Function("ode", args, [dae.ode])
+        self.alg = ca.Function("alg", args, [dae.alg])
+        self.taut = ca.Function("taut", args, [dae.outputs["taut"]])
+        self.time_dependent = bool(ca.depends_on(ca.vertcat(dae.ode, dae.alg, dae.outputs["taut"]),
+                                                 dae.t))
+
+    def p_rows(self, M):
+        """Parameter matrix: one column per entry of the row ``M`` (torques)."""
+        n = M.shape[1]
+        return ca.vertcat(*[M if i == self.i_M else ca.DM.ones(1, n) * v
+                            for i, v in enumerate(self.p_num)])
 
 
-def run_winchocp(objective: str, changed: float):
-    """Rows of winchocp: the uniform NLP (as Opti: one solve, then a re-solve from the
-    previous solution) and the full optimize() method; each re-solve is optimize() (or the
-    NLP) for Mmax = ``changed`` started from the Mmax = 80 solution, like Opti's."""
-    from winchocp.ocp.problem import build_problem
+def radau_matrices(degree):
+    """Radau IIA points tau (degree) and C[i, j]: the derivative at tau_j of the Lagrange
+    basis polynomial i on (0, tau_1 .. tau_d)."""
+    tau = np.append(0.0, ca.collocation_points(degree, "radau"))
+    C = np.zeros((degree + 1, degree))
+    for i in range(degree + 1):
+        coef = np.poly1d([1.0])
+        for k in range(degree + 1):
+            if k != i:
+                coef *= np.poly1d([1.0, -tau[k]]) / (tau[i] - tau[k])
+        C[i, :] = np.polyder(coef)(tau[1:])
+    return tau, C
 
-    params = {} if objective == "time" else {"T": T_EFFORT}
+
+class Opti:
+    name, knob = "Opti", "N"
+    ladder = INTERVALS
+
+    def applies(self, case, objective):
+        return True
+
+    def build(self, case, objective, N):
+        d = Dae(case)
+        tau, C = radau_matrices(DEGREE)
+        opti = ca.Opti()
+        Mmax = opti.parameter()
+        X = opti.variable(2, N * DEGREE + 1)
+        S = opti.variable(1, N * DEGREE)
+        U = opti.variable(1, N)
+        T = opti.variable() if objective == "time" else T_EFFORT
+        h = T / N
+        # columns k*DEGREE + j - 1: interval k, point j (1 .. DEGREE)
+        cols = [X[:, i: i + (N - 1) * DEGREE + 1: DEGREE] for i in range(DEGREE + 1)]   # 2 x N
+        Xc = ca.reshape(ca.vertcat(*cols[1:]), 2, N * DEGREE)
+        XP = ca.reshape(ca.vertcat(*[sum(C[i, j] * cols[i] for i in range(DEGREE + 1))
+                                     for j in range(DEGREE)]), 2, N * DEGREE)
+        kk = np.repeat(np.arange(N), DEGREE) + np.tile(tau[1:], N)
+        tc = h * ca.DM(kk).T
+        P = d.p_rows(ca.reshape(ca.repmat(U, DEGREE, 1), 1, N * DEGREE))
+        n = N * DEGREE
+        opti.subject_to(XP == h * d.ode.map(n)(tc, Xc, S, P))
+        opti.subject_to(d.alg.map(n)(tc, Xc, S, P) == 0)
+        opti.subject_to(d.taut.map(n)(tc, Xc, S, P) >= 0)
+        opti.subject_to(X[:, 0] == 0)
+        opti.subject_to(X[0, -1] == d.l)
+        opti.subject_to(X[1, -1] == 0)
+        opti.subject_to(opti.bounded(-Mmax, U, Mmax))
+        opti.subject_to(opti.bounded(0, X[0, :], d.l))
+        cost = T if objective == "time" else h * ca.sumsqr(U)
+        if objective == "time":
+            opti.subject_to(T >= 0.1)
+        opti.minimize(cost)
+        T0 = T_GUESS[case] if objective == "time" else T_EFFORT
+        tt = np.linspace(0, 1, N * DEGREE + 1)
+        opti.set_initial(X, np.vstack([d.l * tt, np.full_like(tt, d.l / T0)]))
+        opti.set_initial(S, 100.0)
+        opti.set_initial(U, 60.0)
+        if objective == "time":
+            opti.set_initial(T, T0)
+        opti.solver("ipopt", dict(IPOPT))
+        return opti, Mmax, cost
+
+    def first(self, case, objective, N):
+        t0 = time.perf_counter()
+        opti, Mmax, cost = self.build(case, objective, N)
+        opti.set_value(Mmax, MMAX)
+        sol = _solve(opti)
+        return time.perf_counter() - t0, _value(sol, cost), _stat(sol)
+
+    def resolve(self, case, objective, N):
+        opti, Mmax, cost = self.build(case, objective, N)
+        opti.set_value(Mmax, MMAX_OTHER)
+        sol = _solve(opti)
+        opti.set_initial(sol.value_variables())
+        opti.set_value(Mmax, MMAX)
+        t0 = time.perf_counter()
+        sol = _solve(opti)
+        return time.perf_counter() - t0, _value(sol, cost), _stat(sol)
+
+
+def _solve(opti):
+    try:
+        return opti.solve()
+    except RuntimeError:
+        return opti.debug
+
+
+def _value(sol, expr):
+    try:
+        return float(sol.value(expr))
+    except RuntimeError:
+        return float("nan")
+
+
+def _stat(sol):
+    try:
+        return sol.stats()["return_status"]
+    except (RuntimeError, KeyError, AttributeError):
+        return "failed"
+
+
+class Rockit:
+    name, knob = "rockit", "N"
+    ladder = INTERVALS
+
+    def applies(self, case, objective):
+        return True
+
+    def build(self, case, objective, N):
+        from rockit import DirectCollocation, FreeTime, Ocp
+
+        d = Dae(case)
+        T0 = T_GUESS[case] if objective == "time" else T_EFFORT
+        ocp = Ocp(T=FreeTime(T0)) if objective == "time" else Ocp(T=T_EFFORT)
+        x, v, S, M = ocp.state(), ocp.state(), ocp.algebraic(), ocp.control()
+        Mmax = ocp.parameter()
+        X, P = ca.vertcat(x, v), d.p_rows(M)
+        t = ocp.t if d.time_dependent else 0     # rockit refuses a t that the DAE ignores
+        ode = d.ode(t, X, S, P)
+        ocp.set_der(x, ode[0])
+        ocp.set_der(v, ode[1])
+        ocp.add_alg(d.alg(t, X, S, P))
+        ocp.subject_to(ocp.at_t0(x) == 0)
+        ocp.subject_to(ocp.at_t0(v) == 0)
+        ocp.subject_to(ocp.at_tf(x) == d.l)
+        ocp.subject_to(ocp.at_tf(v) == 0)
+        ocp.subject_to(-Mmax <= (M <= Mmax))
+        ocp.subject_to(d.taut(t, X, S, P) >= 0)
+        ocp.subject_to(0 <= (x <= d.l))
+        ocp.add_objective(ocp.T if objective == "time" else ocp.integral(M**2))
+        ocp.set_initial(x, d.l * ocp.t / T0)      # rockit 0.6.7: a guess as an expression of t
+        ocp.set_initial(v, d.l / T0)
+        ocp.set_initial(S, 100.0)
+        ocp.set_initial(M, 60.0)
+        ocp.solver("ipopt", dict(IPOPT))
+        ocp.method(DirectCollocation(N=N, degree=DEGREE, scheme="radau"))
+        return ocp, Mmax
+
+    def _solve(self, ocp):
+        try:
+            sol = ocp.solve()
+        except RuntimeError:
+            sol = ocp.non_converged_solution
+        return sol, _value(sol, ocp.objective), _stat_rockit(sol)
+
+    def first(self, case, objective, N):
+        t0 = time.perf_counter()
+        with redirect_stdout(io.StringIO()):
+            ocp, Mmax = self.build(case, objective, N)
+            ocp.set_value(Mmax, MMAX)
+            _, val, st = self._solve(ocp)
+        return time.perf_counter() - t0, val, st
+
+    def resolve(self, case, objective, N):
+        with redirect_stdout(io.StringIO()):
+            ocp, Mmax = self.build(case, objective, N)
+            ocp.set_value(Mmax, MMAX_OTHER)
+            sol, _, _ = self._solve(ocp)
+            # warm start from that solution through rockit's Opti (its solve() does not)
+            opti = ocp._method.opti
+            w = np.nan_to_num(np.asarray(sol.sol.sol.value(opti.x), float).ravel())
+            ca.Opti.set_initial(opti, opti.x, w)
+            ocp.set_value(Mmax, MMAX)
+            t0 = time.perf_counter()
+            _, val, st = self._solve(ocp)
+        return time.perf_counter() - t0, val, st
+
+
+def _stat_rockit(sol):
+    try:
+        return sol.stats["return_status"]
+    except (AttributeError, KeyError, TypeError, RuntimeError):
+        return "?"
+
+
+# -- the sweep, the choice per level, the repeats ------------------------------------------
+def relative_error(value, ref):
+    return abs(value - ref) / abs(ref) if np.isfinite(value) else float("inf")
+
+
+def sweep(tool, case, objective, ref, cap, log):
+    """One first answer and one re-solve per setting, from cheap to expensive, until the
+    smallest level is reached or a first answer exceeds ``cap``: list of row dicts."""
     rows = []
-    # the uniform NLP, first answer through optimize(refine=False) from an empty cache
-    collocation.clear_cache()
-    first, res = _timed(lambda: optimize("ex1", objective, params=params, intervals=N,
-                                         degree=DEGREE, refine=False, verify_result=False))
-    arcs = [ocp_parts.Arc(0, N, "free")]
-    tr = collocation.transcription("ex1", MODEL.option_key({}), objective, arcs, DEGREE)
-    fr = [np.full(N, 1.0 / N)]
-    prob = build_problem("ex1", objective, {**params, "Mmax": changed}, None).prob()
-    base = build_problem("ex1", objective, params, None).prob()
-    sol0 = tr.solve(base, fr, tr.initial(_grid_guess(res), [res.T], fr, base))
-    times = []
-    for _ in range(REPEAT):
-        t, sol = _timed(lambda: tr.solve(prob, fr, sol0.w, warm=sol0))   # primal-dual restart
-        times.append(t)
-    rows.append(("winchocp (uniform)", first, float(np.median(times)), res.objective_value,
-                 sol.objective, "first: optimize(refine=False); re-solve: the cached NLP, "
-                 "median of %d, primal-dual warm start" % REPEAT))
-    full_note = "full method (structure, refinement, IDAS verification)"
-    variants = [("winchocp optimize()", {}, full_note)]
-    if objective == "effort":
-        variants.append(("winchocp ... linear M", {"control": "linear"}, full_note))
-        # the same mesh and work as Opti's (one uniform solve, no re-simulation), with the
-        # torque piecewise linear instead of piecewise constant
-        variants.append(("winchocp linear, uniform", {"control": "linear", "refine": False,
-                                                      "verify_result": False},
-                         "optimize(control='linear', refine=False, verify_result=False): one "
-                         "uniform solve, no re-simulation"))
-    for name, kw, what in variants:
-        collocation.clear_cache()
-        t_first, full = _timed(lambda: optimize("ex1", objective, params=params, intervals=N,
-                                                degree=DEGREE, **kw))
-        times = []
-        for _ in range(REPEAT):
-            optimize("ex1", objective, params=params, intervals=N, degree=DEGREE, **kw)
-            t, again = _timed(lambda: optimize("ex1", objective, params={**params, "Mmax": changed},
-                                               intervals=N, degree=DEGREE, **kw))
-            times.append(t)
-        rows.append((name, t_first, float(np.median(times)), full.objective_value,
-                     again.objective_value, f"{what}; re-solve: optimize() again with Mmax "
-                     f"{changed:g} after one with Mmax 80 (cached NLPs restart from it), median of "
-                     f"{REPEAT}", full))
+    for setting in tool.ladder:
+        t1, v1, st1 = tool.first(case, objective, setting)
+        t2, v2, st2 = tool.resolve(case, objective, setting)
+        row = dict(setting=setting, first=[t1], resolve=[t2], error=relative_error(v1, ref),
+                   resolve_error=relative_error(v2, ref), value=v1, status=st1,
+                   resolve_status=st2)
+        rows.append(row)
+        log(f"    {tool.name:15} {tool.knob}={setting:<8g} first {t1:8.3f} s  re-solve {t2:8.3f} s"
+            f"  error {row['error']:.2e} / {row['resolve_error']:.2e}  [{st1}]")
+        if max(row["error"], row["resolve_error"]) <= min(LEVELS) or t1 > cap:
+            break
+        if len(rows) >= 2:         # skip a setting predicted to exceed the cap
+            growth = max(1.0, t1 / rows[-2]["first"][0])
+            if t1 * growth > cap:
+                row["stopped"] = f"next setting predicted at {t1 * growth:.0f} s > cap"
+                log(f"    {tool.name:15} stopped: {row['stopped']}")
+                break
     return rows
 
 
-def _grid_guess(res):
-    def f(t):
-        t = np.asarray(t, float)
-        return tuple(np.interp(t, res.t, a) for a in (res.x, res.v, res.S, res.M))
-    return f
+def choose(rows, level, cap):
+    """The cheapest row whose first answer and re-solve both reach ``level`` within ``cap``."""
+    for row in rows:
+        if max(row["error"], row["resolve_error"]) <= level:
+            return row if min(row["first"]) <= cap else None
+    return None
 
 
-#: Runs per mesh size in :func:`scaling`: at least this many, more for small meshes (about
-#: SCALING_WORK / n runs), so that every size's minimum is taken over a similar stretch of time.
-SCALING_REPEAT = 5
-SCALING_WORK = 2400
+def repeat_chosen(tools, sweeps, repeat):
+    """Further measurements of every chosen row, interleaved over the tools (rows whose first
+    answer exceeds LONG_S are measured once)."""
+    for _ in range(repeat - 1):
+        for key, tool in tools:
+            for row in sweeps[key]["chosen_rows"]:
+                if row["first"][0] > LONG_S:
+                    continue
+                case, objective = key[1], key[2]
+                row["first"].append(tool.first(case, objective, row["setting"])[0])
+                row["resolve"].append(tool.resolve(case, objective, row["setting"])[0])
 
 
-def scaling(sizes, repeat=SCALING_REPEAT):
-    """What optimize('ex1', 'time', intervals=n, refine=False) does for each mesh size from
-    an empty cache (uniform piecewise-constant mesh; from 200 intervals on started by a
-    50-interval solve): wall time (build + solve), NLP build time of the fine mesh, IPOPT
-    time and iterations (all solves; ``fine_*``: the solve on the n-interval mesh alone, so
-    that its time per iteration is not mixed with the coarse starting solve's), and the
-    re-solve with Mmax 78 after one with 80.  Each time is the minimum over
-    max(``repeat``, SCALING_WORK // n) runs, each from an empty cache, the sizes taken in
-    turn round by round so that a noisy stretch of the machine does not hit one size only
-    (iterations are the same in every run)."""
-    counts = {n: max(repeat, SCALING_WORK // n) for n in sizes}
-    runs = {n: [] for n in sizes}
-    for rnd in range(max(counts.values())):
-        for n in sizes:
-            if rnd >= counts[n]:
+def median(xs):
+    return float(np.median(xs))
+
+
+# -- output ---------------------------------------------------------------------------------
+def table(problems, tools, sweeps, refs):
+    lines = []
+    for case, objective in problems:
+        ref = refs[(case, objective)]
+        label = f"{case} {objective}" + (f" (T = {T_EFFORT:g} s)" if objective == "effort" else "")
+        lines.append(f"\n{label}: reference {ref:.13g}")
+        lines.append(f"{'tool':16} {'level':>6} {'setting':>12} {'error':>9} {'first s':>9} "
+                     f"{'ratio':>7} {'re-solve s':>10} {'ratio':>7}")
+        for level in LEVELS:
+            base = sweeps.get(("winchocp", case, objective), {}).get("levels", {}).get(level)
+            for tool in tools:
+                entry = sweeps.get((tool.name, case, objective))
+                if entry is None:
+                    continue
+                got = entry["levels"][level]
+                if got is None:
+                    lines.append(f"{tool.name:16} {level:6.0e} {'not reached':>12}")
+                    continue
+                r1 = got["first_s"] / base["first_s"] if base else float("nan")
+                r2 = got["resolve_s"] / base["resolve_s"] if base else float("nan")
+                lines.append(f"{tool.name:16} {level:6.0e} {tool.knob + '=' + format(got['setting'], 'g'):>12} "
+                             f"{got['error']:9.1e} {got['first_s']:9.3f} {r1:7.2f} "
+                             f"{got['resolve_s']:10.3f} {r2:7.2f}")
+    return lines
+
+
+def _own(sweeps, names, case, objective, level, kind):
+    """The fastest of the winchocp variants ``names`` reaching ``level`` (None if none)."""
+    got = [sweeps[(n, case, objective)]["levels"][level] for n in names
+           if (n, case, objective) in sweeps]
+    got = [g for g in got if g is not None]
+    return min(got, key=lambda g: g[kind]) if got else None
+
+
+def targets(problems, tools, sweeps, names=("winchocp",)):
+    """Issue 16: at levels <= 1e-4 winchocp (the fastest of the variants ``names``) faster
+    than every other tool (first answer and re-solve); at 1e-3 within 1.5x of the fastest."""
+    lines, ok_all = [], True
+    for case, objective in problems:
+        for level in LEVELS:
+            for kind in ("first_s", "resolve_s"):
+                own = _own(sweeps, names, case, objective, level, kind)
+                others = [sweeps[(t.name, case, objective)]["levels"][level] for t in tools
+                          if not t.name.startswith("winchocp") and (t.name, case, objective) in sweeps]
+                times = [o[kind] for o in others if o is not None]
+                if own is None:
+                    ok, why = False, "winchocp did not reach it"
+                elif level >= 1e-3:
+                    best = min(times + [own[kind]])
+                    ok, why = own[kind] <= 1.5 * best, f"{own[kind]:.3f} s, fastest {best:.3f} s"
+                else:
+                    best = min(times) if times else float("inf")
+                    ok, why = own[kind] < best, (f"{own[kind]:.3f} s, fastest other "
+                                                 f"{best:.3f} s" if times else
+                                                 f"{own[kind]:.3f} s, no other tool reached it")
+                ok_all &= ok
+                name = "first answer" if kind == "first_s" else "re-solve"
+                lines.append(f"{'PASS' if ok else 'FAIL'}  {case} {objective:6} {level:.0e} "
+                             f"{name:12}: {why}")
+    return lines, ok_all
+
+
+def plot(problems, tools, sweeps) -> bytes:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(problems), figsize=(4.2 * len(problems), 4.0), squeeze=False)
+    colors = {"winchocp": "C0", "winchocp linear": "C3", "Opti": "C1", "rockit": "C2"}
+    for ax, (case, objective) in zip(axes[0], problems):
+        for tool in tools:
+            entry = sweeps.get((tool.name, case, objective))
+            if entry is None:
                 continue
-            kw = dict(intervals=n, refine=False, verify_result=False)
-            collocation.clear_cache()
-            wall, res = _timed(lambda: optimize("ex1", "time", **kw))
-            build = max(tr.build_s for tr in collocation._CACHE.values())
-            wall2, res2 = _timed(lambda: optimize("ex1", "time", params={"Mmax": 78.0}, **kw))
-            fine = res.history[-1]
-            runs[n].append(dict(intervals=n, wall_s=wall, build_s=build,
-                                solve_s=res.ipopt_s, iterations=res.iterations,
-                                fine_iterations=fine["iterations"], fine_solve_s=fine["ipopt_s"],
-                                coarse_solve_s=res.ipopt_s - fine["ipopt_s"],
-                                coarse_iterations=res.iterations - fine["iterations"], T=res.T,
-                                resolve_wall_s=wall2, resolve_s=res2.ipopt_s,
-                                resolve_iterations=res2.iterations))
-    rows = []
-    for n in sizes:
-        rs = runs[n]
-        row = {k: (min(r[k] for r in rs) if k.endswith("_s") else rs[0][k]) for k in rs[0]}
-        row["fine_per_iteration_s"] = row["fine_solve_s"] / max(row["fine_iterations"], 1)
-        row["repeats"] = len(rs)
-        rows.append(row)
-    return rows
-
-
-def derivative_paths(sizes):
-    """One uniform 'time' NLP per mesh size and derivative path of
-    :class:`~winchocp.ocp.transcription.Transcription` (``assembled``: mapped SX derivatives of one
-    interval, the default; ``sx``: the NLP expanded to SX; ``mx``: CasADi's AD of the mapped
-    MX graph), solved from the simulated guess: build time, IPOPT time per iteration."""
-    from winchocp.ocp.guess import simulated_guess
-    from winchocp.ocp.problem import build_problem
-    from winchocp.ocp.solves import phase_split
-    from winchocp.ocp.structure import uniform_fractions
-
-    pr = build_problem("ex1", "time", None, None)
-    guess = simulated_guess(pr)
-    rows = []
-    for n in sizes:
-        arcs, durs = phase_split(pr, guess, n, "free")
-        fr = uniform_fractions(arcs)
-        row = dict(intervals=n)
-        for der in ("assembled", "sx", "mx"):
-            build, tr = _timed(lambda: collocation.Transcription("ex1", pr.option_key, "time", arcs,
-                                                                 DEGREE, derivatives=der))
-            prob = pr.prob()
-            sol = tr.solve(prob, fr, tr.initial(guess, durs, fr, prob))
-            row[der] = dict(build_s=build, solve_s=sol.solve_s, iterations=sol.iterations,
-                            per_iteration_s=sol.solve_s / max(sol.iterations, 1))
-        rows.append(row)
-    return rows
+            rows = entry["rows"]
+            err = [max(r["error"], r["resolve_error"], 1e-16) for r in rows]
+            for kind, style in (("first", "-"), ("resolve", "--")):
+                ax.loglog(err, [median(r[kind]) for r in rows], style, marker="o", ms=3,
+                          color=colors[tool.name],
+                          label=f"{tool.name} {'first answer' if kind == 'first' else 're-solve'}")
+        for level in LEVELS:
+            ax.axvline(level, color="0.85", lw=0.8, zorder=0)
+        ax.invert_xaxis()
+        ax.set_xlabel("relative error of the optimum")
+        ax.set_title(f"{case} {objective}" + (f" (T = {T_EFFORT:g} s)" if objective == "effort" else ""))
+        ax.grid(True, which="major", alpha=0.3)
+    axes[0][0].set_ylabel("wall time (s)")
+    axes[0][-1].legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="skip rockit and the 800-interval run")
+    ap.add_argument("--quick", action="store_true",
+                    help="case 1 only, cap 5 s, one repeat; writes no file")
     args = ap.parse_args(argv)
-    refs = {"time": (ref_time(MMAX), ref_time(78.0)),
-            "effort": (ref_effort(T_EFFORT), ref_effort(T_EFFORT, 78.0))}
-    changed = {"time": 78.0, "effort": 78.0}
-    out = {"N": N, "degree": DEGREE, "references": refs, "runs": []}
-    try:
-        import rockit  # noqa: F401
-        have_rockit = not args.quick
-    except ImportError:
-        have_rockit = False
-    print(f"case ex1, {N} Radau intervals of degree {DEGREE}, piecewise-constant torque; "
-          f"references: T* = {refs['time'][0]:.12g} s, J*(T=8) = {refs['effort'][0]:.12g}")
-    hdr = (f"{'objective':8} {'tool':22} {'first s':>8} {'re-solve s':>10} {'optimum':>16} "
-           f"{'rel. error':>10} {'re-solve err':>10}")
-    print(hdr)
-    print("-" * len(hdr))
-    for objective in ("time", "effort"):
-        ref, ref2 = refs[objective]
-        rows = run_winchocp(objective, changed[objective])
-        opti = run_opti(objective, changed[objective])
-        rows.append(("CasADi Opti", opti[0], opti[1], opti[2], opti[3], "re-solve: median of "
-                     "%d from the Mmax 80 primal solution" % REPEAT))
-        if have_rockit:
-            rk = run_rockit(objective, changed[objective])
-            rows.append(("rockit DirectColloc.", rk[0], rk[1], rk[2], rk[3],
-                         "re-solve: median of %d, rockit's solve() after set_value" % REPEAT))
-        for name, a, b, v, v2, note, *rest in rows:
-            err, err2 = abs(v - ref) / ref, abs(v2 - ref2) / ref2
-            print(f"{objective:8} {name:22} {a:8.3f} {b:10.3f} {v:16.12g} {err:10.2e} {err2:10.2e}")
-            out["runs"].append(dict(objective=objective, tool=name, first_s=a, resolve_s=b,
-                                    optimum=v, rel_error=err, resolve_optimum=v2,
-                                    resolve_rel_error=err2, note=note))
-            if name == "winchocp optimize()" and objective == "time":
-                full = rest[0]
-                print(f"{'':8} winchocp optimize(): switching time {full.switching_times}, "
-                      f"verification {full.verification.to_dict()}")
-    sizes = [50, 100, 200, 400] + ([] if args.quick else [800])
-    print(f"\noptimize('ex1', 'time', intervals=n, refine=False) against the mesh size "
-          f"(min of max({SCALING_REPEAT}, {SCALING_WORK}/n) runs, each from an empty cache; "
-          f"'fine': the n-interval solve alone):")
-    print(f"{'intervals':>9} {'wall s':>8} {'build s':>8} {'IPOPT s':>8} {'iters':>6} "
-          f"{'fine s':>8} {'fine it':>7} {'fine ms/it':>10} {'re-solve s':>10} {'iters':>6} "
-          f"{'us/it/interval':>14}")
-    sc = scaling(sizes)
-    for row in sc:
-        per = row["fine_per_iteration_s"]
-        print(f"{row['intervals']:9d} {row['wall_s']:8.3f} {row['build_s']:8.3f} "
-              f"{row['solve_s']:8.3f} {row['iterations']:6d} {row['fine_solve_s']:8.3f} "
-              f"{row['fine_iterations']:7d} {1e3 * per:10.2f} "
-              f"{row['resolve_wall_s']:10.3f} {row['resolve_iterations']:6d} "
-              f"{1e6 * per / row['intervals']:14.1f}")
-    out["scaling"] = sc
-    n0, n1 = sc[0], sc[-1]
-    ratio = n1["intervals"] / n0["intervals"]
-    growth = {"solve": (n1["solve_s"] / n0["solve_s"]) / ratio,
-              "wall": (n1["wall_s"] / n0["wall_s"]) / ratio,
-              "per_iteration": ((n1["solve_s"] / n1["iterations"])
-                                / (n0["solve_s"] / n0["iterations"])) / ratio,
-              "fine_per_iteration": (n1["fine_per_iteration_s"] / n0["fine_per_iteration_s"]) / ratio,
-              "fine_solve": (n1["fine_solve_s"] / n0["fine_solve_s"]) / ratio,
-              "iterations": n1["iterations"] / n0["iterations"],
-              "fine_iterations": n1["fine_iterations"] / n0["fine_iterations"]}
-    print(f"growth {n0['intervals']} -> {n1['intervals']} intervals relative to linear: IPOPT "
-          f"time {growth['solve']:.2f} (fine-mesh solve alone {growth['fine_solve']:.2f}), wall "
-          f"time {growth['wall']:.2f}, time per IPOPT iteration {growth['per_iteration']:.2f} "
-          f"(fine mesh {growth['fine_per_iteration']:.2f}); iterations x{growth['iterations']:.2f} "
-          f"(fine mesh x{growth['fine_iterations']:.2f})")
-    out["growth_relative_to_linear"] = growth
-    print("\nderivative paths of the NLP, one uniform 'time' solve from the guess: build s, "
-          "IPOPT ms per iteration")
-    print(f"{'intervals':>9} " + " ".join(f"{d + ' build':>15} {d + ' ms/it':>15}"
-                                         for d in ("assembled", "sx", "mx")))
-    dp = derivative_paths(sizes)
-    for row in dp:
-        print(f"{row['intervals']:9d} " + " ".join(
-            f"{row[d]['build_s']:15.3f} {1e3 * row[d]['per_iteration_s']:15.2f}"
-            for d in ("assembled", "sx", "mx")))
-    out["derivative_paths"] = dp
-    res_dir = Path(__file__).resolve().parent / "results"
-    res_dir.mkdir(exist_ok=True)
-    write_atomic(res_dir / "bench_optimize.json", json.dumps(out, indent=2, default=float) + "\n")
+    problems = PROBLEMS[:2] if args.quick else PROBLEMS
+    cap, repeat = (5.0, 1) if args.quick else (CAP_S, REPEAT)
+    tools = [Winchocp(), Winchocp("linear"), Opti(), Rockit()]
+    out_lines = []
+
+    def log(msg):
+        print(msg, flush=True)
+
+    t_start = time.perf_counter()
+    refs = references(T_EFFORT, problems)
+    optimize("ex1", "time")                      # imports and lazy loading, untimed
+    sweeps, order = {}, []
+    for case, objective in problems:
+        log(f"sweep {case} {objective}")
+        for tool in tools:
+            if tool.applies(case, objective):
+                key = (tool.name, case, objective)
+                sweeps[key] = dict(rows=sweep(tool, case, objective, refs[(case, objective)], cap,
+                                              log))
+                order.append((key, tool))
+    for key, _ in order:
+        chosen = {lv: choose(sweeps[key]["rows"], lv, cap) for lv in LEVELS}
+        sweeps[key]["chosen_rows"] = list({id(r): r for r in chosen.values() if r}.values())
+        sweeps[key]["chosen"] = chosen
+    repeat_chosen(order, sweeps, repeat)
+    for key, _ in order:
+        sweeps[key]["levels"] = {
+            lv: None if r is None else dict(setting=r["setting"], error=max(r["error"], r["resolve_error"]),
+                                            first_s=median(r["first"]), resolve_s=median(r["resolve"]),
+                                            repeats=len(r["first"]), status=r["status"])
+            for lv, r in sweeps[key]["chosen"].items()}
+    head = [f"work-precision, Mmax {MMAX:g} N m, Radau degree {DEGREE}; time per level: the "
+            f"cheapest setting reaching it, median of up to {repeat} (cap {cap:g} s); ratios "
+            f"to winchocp; {'QUICK run' if args.quick else 'full run'}"]
+    out_lines = head + table(problems, tools, sweeps, refs)
+    tl, ok = targets(problems, tools, sweeps)
+    tl2, ok2 = targets(problems, tools, sweeps, ("winchocp", "winchocp linear"))
+    out_lines += (["", "issue 16 targets, winchocp with its default control (piecewise constant):"]
+                  + tl + ["", "the same, winchocp's faster of control='constant' and 'linear' "
+                          "(effort):"] + tl2 + [f"total {time.perf_counter() - t_start:.0f} s"])
+    print("\n".join(out_lines))
+    data = dict(references={f"{c} {o}": v for (c, o), v in refs.items()}, levels=LEVELS,
+                cap_s=cap, repeat=repeat, all_targets_pass=ok, all_targets_pass_best_variant=ok2,
+                runs=[dict(tool=k[0], case=k[1], objective=k[2], knob=t.knob, sweep=sweeps[k]["rows"],
+                           levels={f"{lv:.0e}": sweeps[k]["levels"][lv] for lv in LEVELS})
+                      for k, t in order])
+    text = json.dumps(data, indent=1, default=float) + "\n"
+    png = plot(problems, tools, sweeps)
+    if args.quick:                  # built (so that the code runs) but not written
+        return 0
+    res = HERE / "results"
+    with output_set():
+        write_atomic(res / "bench_optimize.txt", "\n".join(out_lines) + "\n")
+        write_atomic(res / "bench_optimize.json", text)
+        write_atomic(res / "bench_optimize.png", png)
     return 0
 
 
