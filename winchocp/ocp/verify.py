@@ -29,6 +29,11 @@ VERIFY_RTOL = 1e-13
 #: looser tolerances tried in turn if IDAS fails at the tight one (e.g. its consistent-
 #: initialisation line search cannot reduce a residual already at round-off)
 VERIFY_FALLBACK = (1e-12, 1e-11, 1e-10)
+#: IDAS steps allowed per output interval of a re-simulated span (a span takes a few
+#: thousand at most); where the tight tolerance cannot be held (a span starting at zero
+#: tension) the attempt ends there and the next tolerance is tried, instead of spending
+#: 500,000 steps (case 1 time on one uniform mesh: 89 s, nearly all of it in that attempt)
+VERIFY_STEPS = 20000
 
 
 def _problem(case: str, option_key: tuple, kind: str) -> dict:
@@ -100,7 +105,7 @@ def _integrator(case: str, option_key: tuple, kind: str, points: int, tol: float
     """
     grid = [float(s) for s in np.linspace(0.0, 1.0, points + 1)]
     return integrator(f"verify_{case}_{kind}_{points}", IDAS(), lambda: _problem(case, option_key, kind), grid,
-                      tol, 1e-2 * tol, key=option_key, max_num_steps=500000)
+                      tol, 1e-2 * tol, key=option_key, max_num_steps=VERIFY_STEPS)
 
 
 @memoized("verification outputs", 64)
