@@ -122,7 +122,10 @@ API_CALLS = {
 
 @pytest.mark.parametrize("call", list(API_CALLS))
 def test_an_interrupt_reaches_the_python_caller(tmp_path, call):
+    # the package's modules (CasADi with them) are imported before "ready": the signal is
+    # meant for the work, not for an extension module's initialisation
     script = ("import sys, time\nimport numpy as np\nimport winchocp as wc\n"
+              "import winchocp.ocp, winchocp.simulation, winchocp.thresholds\n"
               "print('ready', flush=True)\nt0 = time.monotonic()\n"
               f"try:\n    {API_CALLS[call]}\n    print('finished', time.monotonic() - t0)\n"
               "except KeyboardInterrupt:\n    print('interrupted', time.monotonic() - t0)\n")
